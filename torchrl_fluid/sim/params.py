@@ -1,0 +1,224 @@
+"""Per-scene physical parameters of the 2D scenes, their valid ranges and checks.
+
+Everything that the paper varies per episode (gravity, stiffness, density
+ratio, spoon shape, ball count and layout) lives here as per-scene tensors, so
+a simulator can take new values at reset without recompiling a kernel.
+Resolution is not here: it fixes field sizes and belongs to the simulator's
+config.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Mapping
+
+import torch
+
+# Valid ranges, wider than the paper's (its values in the comments).
+VALID_RANGES: dict[str, tuple[float, float]] = {
+    "gravity": (0.0, 100.0),  # paper: 10-70 (MPM), 30-50 (SPH)
+    "stiffness": (50.0, 5000.0),  # paper's "Young's modulus": 500-1000
+    "density_ratio": (0.2, 3.0),  # ball density / water density; paper: 0.5-1.6
+    "ball_radius": (0.005, 0.1),  # in domain units (the tank is the unit square)
+    "spoon_width": (0.06, 0.5),
+    "spoon_height": (0.02, 0.25),
+    "spoon_shear": (-1.0, 1.0),  # both walls lean the same way: a parallelogram
+    "spoon_flare": (-0.5, 1.0),  # walls lean apart (>0, a bowl) or together (<0)
+    "spoon_thickness": (0.005, 0.06),
+}
+
+# The ranges the paper trains on (Table 6), used by the default sampler.
+PAPER_TRAIN_RANGES: dict[str, tuple[float, float]] = {
+    "gravity": (10.0, 70.0),
+    "stiffness": (500.0, 1000.0),
+    "density_ratio": (0.8, 1.6),
+    "spoon_shear": (-0.5, 0.5),
+}
+
+DEFAULT_BALL_RADIUS = 0.03
+DEFAULT_SPOON_SHAPE = (0.2, 0.08, 0.0, 0.15, 0.025)  # width, height, shear, flare, thickness
+SPOON_SHAPE_KEYS = ("spoon_width", "spoon_height", "spoon_shear", "spoon_flare", "spoon_thickness")
+
+
+def check_range(name: str, value: torch.Tensor, low: float, high: float, mask: torch.Tensor | None = None) -> None:
+    """Raise ValueError naming ``name`` if any (masked) entry is non-finite or outside [low, high]."""
+    v = value if mask is None else value[mask]
+    if v.numel() == 0:
+        return
+    if not torch.isfinite(v).all():
+        raise ValueError(f"{name} must be finite; got {v[~torch.isfinite(v)].flatten()[:4].tolist()}")
+    bad = (v < low) | (v > high)
+    if bad.any():
+        raise ValueError(f"{name} must lie in [{low}, {high}]; got {v[bad].flatten()[:4].tolist()}")
+
+
+@dataclass
+class SceneParams2D:
+    """Physical parameters for ``n`` scenes (first dim of every tensor).
+
+    Attributes:
+        gravity: (n,) magnitude of gravity, pointing to -y.
+        stiffness: (n,) bulk stiffness of the weakly compressible water
+            (the paper's Young's modulus): pressure = stiffness * (1 - J).
+        num_balls: (n,) int, balls present, at most the simulator's ``max_balls``.
+        density_ratio: (n, max_balls) ball density over water density.
+        ball_radius: (n, max_balls) radii.
+        spoon_shape: (n, 5) width, wall height, shear, flare, thickness
+            (see :mod:`torchrl_fluid.sim.spoon`).
+        ball_position: optional (n, max_balls, 2) initial centres; ``None``
+            draws a non-overlapping layout at the water surface.
+        spoon_pose: optional (n, 3) initial (x, y, angle); ``None`` puts the
+            spoon above the water at the tank's centre.
+    """
+
+    gravity: torch.Tensor
+    stiffness: torch.Tensor
+    num_balls: torch.Tensor
+    density_ratio: torch.Tensor
+    ball_radius: torch.Tensor
+    spoon_shape: torch.Tensor
+    ball_position: torch.Tensor | None = None
+    spoon_pose: torch.Tensor | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.gravity.shape[0])
+
+    @property
+    def max_balls(self) -> int:
+        return int(self.density_ratio.shape[1])
+
+    @classmethod
+    def default(
+        cls,
+        n: int,
+        max_balls: int = 6,
+        num_balls: int = 5,
+        gravity: float = 40.0,
+        stiffness: float = 800.0,
+        density_ratio: float = 1.2,
+        ball_radius: float = DEFAULT_BALL_RADIUS,
+        spoon_shape: tuple[float, ...] = DEFAULT_SPOON_SHAPE,
+    ) -> "SceneParams2D":
+        """The same values in every scene (defaults: middle of the paper's ranges)."""
+        return cls(
+            gravity=torch.full((n,), float(gravity)),
+            stiffness=torch.full((n,), float(stiffness)),
+            num_balls=torch.full((n,), int(num_balls), dtype=torch.int64),
+            density_ratio=torch.full((n, max_balls), float(density_ratio)),
+            ball_radius=torch.full((n, max_balls), float(ball_radius)),
+            spoon_shape=torch.tensor(spoon_shape, dtype=torch.float32).expand(n, 5).clone(),
+        )
+
+    @classmethod
+    def sample(
+        cls,
+        n: int,
+        generator: torch.Generator | None = None,
+        max_balls: int = 6,
+        num_balls: int = 5,
+        ranges: Mapping[str, tuple[float, float]] | None = None,
+        **fixed,
+    ) -> "SceneParams2D":
+        """Draw each parameter uniformly from ``ranges`` (default: the paper's training ranges).
+
+        Keys of ``ranges``: gravity, stiffness, density_ratio, ball_radius and
+        the ``spoon_*`` shape keys; a key that is absent keeps its default.
+        ``fixed`` overrides :meth:`default`'s scalars.
+        """
+        ranges = dict(PAPER_TRAIN_RANGES if ranges is None else ranges)
+        unknown = set(ranges) - set(VALID_RANGES)
+        if unknown:
+            raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES)}")
+        p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
+
+        def draw(key, shape):
+            lo, hi = ranges[key]
+            if lo > hi:
+                raise ValueError(f"range for {key} has low > high: {(lo, hi)}")
+            return lo + (hi - lo) * torch.rand(shape, generator=generator)
+
+        if "gravity" in ranges:
+            p.gravity = draw("gravity", (n,))
+        if "stiffness" in ranges:
+            p.stiffness = draw("stiffness", (n,))
+        if "density_ratio" in ranges:
+            p.density_ratio = draw("density_ratio", (n, max_balls))
+        if "ball_radius" in ranges:
+            p.ball_radius = draw("ball_radius", (n, max_balls))
+        for col, key in enumerate(SPOON_SHAPE_KEYS):
+            if key in ranges:
+                p.spoon_shape[:, col] = draw(key, (n,))
+        return p
+
+    def index(self, idx) -> "SceneParams2D":
+        """The parameters of a subset of scenes."""
+        return SceneParams2D(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[idx]) for f in fields(self)})
+
+    def to_dict(self) -> dict[str, torch.Tensor]:
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+
+    def replace(self, **changes) -> "SceneParams2D":
+        return replace(self, **changes)
+
+    def validate(self, max_balls: int, min_thickness: float = 0.0, max_stiffness: float | None = None,
+                 max_gravity: float | None = None, min_radius: float = 0.0) -> "SceneParams2D":
+        """Check shapes, dtypes and ranges; return a float32/int64 copy on CPU.
+
+        Raises ValueError naming the parameter, what it was and what is valid.
+        ``max_stiffness``/``max_gravity`` are the simulator's time-step bounds;
+        ``min_thickness``/``min_radius`` its resolution limits.
+        """
+        n = self.n
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None:
+                out[f.name] = None
+                continue
+            if not isinstance(v, torch.Tensor):
+                v = torch.as_tensor(v)
+            out[f.name] = v.detach().cpu()
+        expected = {
+            "gravity": (n,), "stiffness": (n,), "num_balls": (n,),
+            "density_ratio": (n, max_balls), "ball_radius": (n, max_balls), "spoon_shape": (n, 5),
+            "ball_position": (n, max_balls, 2), "spoon_pose": (n, 3),
+        }
+        for key, shape in expected.items():
+            v = out[key]
+            if v is not None and tuple(v.shape) != shape:
+                raise ValueError(f"{key} must have shape {shape} (scenes={n}, max_balls={max_balls}); got {tuple(v.shape)}")
+        nb = out["num_balls"]
+        if nb.is_floating_point():
+            if not torch.equal(nb, nb.round()):
+                raise ValueError(f"num_balls must be integers; got {nb.tolist()}")
+        nb = nb.long()
+        if ((nb < 0) | (nb > max_balls)).any():
+            raise ValueError(f"num_balls must lie in [0, {max_balls}] (the simulator's max_balls); got {nb.tolist()}")
+        out["num_balls"] = nb
+        for key in ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape", "ball_position", "spoon_pose"):
+            if out[key] is not None:
+                out[key] = out[key].float()
+        present = torch.arange(max_balls)[None, :] < nb[:, None]
+        check_range("gravity", out["gravity"], *VALID_RANGES["gravity"])
+        check_range("stiffness", out["stiffness"], *VALID_RANGES["stiffness"])
+        check_range("density_ratio", out["density_ratio"], *VALID_RANGES["density_ratio"], mask=present)
+        lo_r, hi_r = VALID_RANGES["ball_radius"]
+        check_range("ball_radius", out["ball_radius"], max(lo_r, min_radius), hi_r, mask=present)
+        for col, key in enumerate(SPOON_SHAPE_KEYS):
+            lo, hi = VALID_RANGES[key]
+            if key == "spoon_thickness":
+                lo = max(lo, min_thickness)
+            check_range(key, out["spoon_shape"][:, col], lo, hi)
+        if max_stiffness is not None and (out["stiffness"] > max_stiffness).any():
+            raise ValueError(
+                f"stiffness must be <= the simulator's max_stiffness={max_stiffness} (its time step is sized for it); "
+                f"got {out['stiffness'].max().item():.1f}. Build the simulator with a larger max_stiffness."
+            )
+        if max_gravity is not None and (out["gravity"] > max_gravity).any():
+            raise ValueError(
+                f"gravity must be <= the simulator's max_gravity={max_gravity}; got {out['gravity'].max().item():.1f}."
+            )
+        for key in ("ball_position", "spoon_pose"):
+            if out[key] is not None and not torch.isfinite(out[key]).all():
+                raise ValueError(f"{key} must be finite")
+        return SceneParams2D(**out)

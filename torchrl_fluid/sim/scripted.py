@@ -1,0 +1,104 @@
+"""A hand-designed scoop: approach a ball, dip beside it, slide under it, lift, hold.
+
+This is the "manually designed" controller of the paper's Table 6, written as a
+batched PD controller on the spoon's pose. It reads only the simulator state
+(ball and spoon rows), so the env layer can wrap it as a policy.
+"""
+from __future__ import annotations
+
+import torch
+
+APPROACH, DIP, SLIDE, LIFT, HOLD = range(5)
+PHASE_NAMES = ("approach", "dip", "slide", "lift", "hold")
+
+
+class ScriptedScoop:
+    """Batched state machine that scoops one ball per scene.
+
+    Args:
+        batch_size: scenes.
+        water_level: height of the free surface (the pool's top).
+        floor: height of the tank floor (inside the walls).
+        accel_bounds: (low, high) acceleration per axis (x, y, angle).
+        kp, kd: PD gains on position and velocity.
+        hold_height: how far above the water the spoon lifts the ball.
+        tolerance: distance at which a waypoint counts as reached.
+    """
+
+    def __init__(
+        self,
+        batch_size: int,
+        water_level: float,
+        floor: float,
+        accel_bounds=((-50.0, -50.0, -150.0), (50.0, 50.0, 150.0)),
+        kp: float = 120.0,
+        kd: float = 22.0,
+        hold_height: float = 0.22,
+        tolerance: float = 0.012,
+        target: torch.Tensor | None = None,
+    ):
+        self.B = batch_size
+        self.water_level = float(water_level)
+        self.floor = float(floor)
+        self.lo = torch.tensor(accel_bounds[0], dtype=torch.float32)
+        self.hi = torch.tensor(accel_bounds[1], dtype=torch.float32)
+        self.kp, self.kd = kp, kd
+        self.hold_height = hold_height
+        self.tol = tolerance
+        self.phase = torch.zeros(batch_size, dtype=torch.long)
+        self.target = torch.full((batch_size,), -1, dtype=torch.long) if target is None else target.clone().long()
+        self.side = torch.ones(batch_size)
+        self.anchor = torch.zeros(batch_size, 2)
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Restart the flagged scenes (all by default) from the approach phase."""
+        m = torch.ones(self.B, dtype=torch.bool) if mask is None else mask.reshape(-1).bool()
+        self.phase[m] = APPROACH
+        self.target[m] = -1
+
+    def _choose(self, balls, mask, spoon, choose):
+        """Pick the ball nearest the spoon in x, among those present."""
+        dx = (balls[..., 0] - spoon[:, None, 0]).abs()
+        dx = torch.where(mask, dx, torch.full_like(dx, 1e9))
+        best = dx.argmin(-1)
+        self.target = torch.where(choose, best, self.target)
+
+    def __call__(self, balls: torch.Tensor, ball_mask: torch.Tensor, ball_radius: torch.Tensor,
+                 spoon: torch.Tensor, spoon_shape: torch.Tensor) -> torch.Tensor:
+        """(B, 3) spoon accelerations for the current state (see SimState2D for the inputs)."""
+        B = self.B
+        choose = (self.target < 0) & ball_mask.any(-1)
+        if choose.any():
+            self._choose(balls, ball_mask, spoon, choose)
+        idx = self.target.clamp_min(0)
+        rows = torch.arange(B)
+        bxy = balls[rows, idx, :2]
+        r = ball_radius[rows, idx]
+        w, h, t = spoon_shape[:, 0], spoon_shape[:, 1], spoon_shape[:, 4]
+        pos, vel = spoon[:, :2], spoon[:, 3:5]
+        # come from the side with more room
+        self.side = torch.where(self.phase == APPROACH, torch.where(bxy[:, 0] > 0.5, -1.0, 1.0), self.side)
+        offset_x = bxy[:, 0] + self.side * (0.5 * w + r + h + 0.02)
+        y_above = torch.full((B,), self.water_level + 0.08)
+        y_low = torch.maximum(bxy[:, 1] - r - h - 0.03, torch.full((B,), self.floor + 0.5 * t + 0.01))
+        y_hold = torch.full((B,), self.water_level + self.hold_height)
+        goal = torch.stack([offset_x, y_above], -1)
+        goal = torch.where((self.phase == DIP)[:, None], torch.stack([offset_x, y_low], -1), goal)
+        goal = torch.where((self.phase == SLIDE)[:, None], torch.stack([bxy[:, 0], y_low], -1), goal)
+        lift_goal = torch.stack([self.anchor[:, 0], y_hold], -1)
+        goal = torch.where(((self.phase == LIFT) | (self.phase == HOLD))[:, None], lift_goal, goal)
+        err = (goal - pos).norm(dim=-1)
+        reached = (err < self.tol) & (vel.norm(dim=-1) < 0.5)
+        slide_done = (self.phase == SLIDE) & ((pos[:, 0] - bxy[:, 0]).abs() < 0.01)
+        advance = ((self.phase == APPROACH) | (self.phase == DIP) | (self.phase == LIFT)) & reached
+        advance |= slide_done
+        self.anchor = torch.where((slide_done)[:, None], pos, self.anchor)
+        self.phase = torch.where(advance, (self.phase + 1).clamp_max(HOLD), self.phase)
+        acc_xy = self.kp * (goal - pos) - self.kd * vel
+        acc_w = self.kp * (0.0 - spoon[:, 2]) - self.kd * spoon[:, 5]
+        cmd = torch.cat([acc_xy, acc_w[:, None]], -1)
+        return torch.maximum(torch.minimum(cmd, self.hi), self.lo)
+
+    def from_state(self, state) -> torch.Tensor:
+        """Command from a SimState2D."""
+        return self(state.balls, state.ball_mask, state.ball_radius, state.spoon, state.spoon_shape)
