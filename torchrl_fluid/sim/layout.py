@@ -53,8 +53,8 @@ def _lattice(cfg) -> torch.Tensor:
 
 
 def max_particles(cfg) -> int:
-    """Particle slots per scene: the full pool lattice (balls only remove particles)."""
-    return int(_lattice(cfg).shape[0])
+    """Particle slots per scene: the full pool lattice (balls only remove particles); at least 1."""
+    return max(int(_lattice(cfg).shape[0]), 1)
 
 
 def submerged_fraction(depth: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
@@ -163,6 +163,10 @@ def initial_layout(cfg, params, P: int, generator: torch.Generator | None = None
     J = (1.0 - params.gravity[:, None] * depth_below / params.stiffness[:, None]).clamp(0.5, 1.0)
     valid = torch.arange(lattice.shape[0])[None, :] < counts[:, None]
     J = torch.where(valid, J, torch.ones_like(J))
-    if lattice.shape[0] != P:
+    if lattice.shape[0] < P:  # an empty tank still has one (unused) slot
+        pad = P - lattice.shape[0]
+        packed = torch.cat([packed, torch.full((n, pad, 2), 0.5)], 1)
+        J = torch.cat([J, torch.ones(n, pad)], 1)
+    if packed.shape[1] != P:
         raise RuntimeError("particle lattice size changed; config and simulator disagree")
     return InitialLayout(particles=packed, J=J, num_particles=counts, balls=balls, spoon=spoon)

@@ -113,7 +113,7 @@ class MPM2DConfig:
              f"resolution must be an int in [{lo}, {hi}] (paper: 128-192 train, 512 test); got {self.resolution!r}")
         need(isinstance(self.batch_size, int) and self.batch_size >= 1, f"batch_size must be an int >= 1; got {self.batch_size!r}")
         need(isinstance(self.max_balls, int) and 0 <= self.max_balls <= 32, f"max_balls must be an int in [0, 32]; got {self.max_balls!r}")
-        need(0.05 <= self.water_depth <= 0.8, f"water_depth must lie in [0.05, 0.8]; got {self.water_depth}")
+        need(0.0 <= self.water_depth <= 0.8, f"water_depth must lie in [0, 0.8] (0 is an empty tank); got {self.water_depth}")
         need(isinstance(self.particles_per_cell, int) and 1 <= self.particles_per_cell <= 4,
              f"particles_per_cell must be an int in [1, 4]; got {self.particles_per_cell!r}")
         need(0.0 < self.control_dt <= 0.1, f"control_dt must lie in (0, 0.1] seconds; got {self.control_dt}")
@@ -365,6 +365,32 @@ class MPMSimulator2D:
             if pose[d] > phi[d]:
                 pose[d] = phi[d]
                 vel[d] = ti.min(vel[d], 0.0)
+        # the tank's walls and floor stop the spoon (a gap of one cell lets water escape)
+        c, s = ti.cos(pose[2]), ti.sin(pose[2])
+        p0, p1, pl, pr = self._spoon_points(b)
+        lo = ti.Vector([1e9, 1e9])
+        hi = ti.Vector([-1e9, -1e9])
+        for k in ti.static(range(4)):
+            q = p0
+            if k == 1:
+                q = p1
+            elif k == 2:
+                q = pl
+            elif k == 3:
+                q = pr
+            w = ti.Vector([c * q[0] - s * q[1], s * q[0] + c * q[1]])
+            lo = ti.min(lo, w)
+            hi = ti.max(hi, w)
+        gap = 0.5 * self.s_shape[b][4] + self.dx
+        if pose[0] + lo[0] < self.wall_lo + gap:
+            pose[0] = self.wall_lo + gap - lo[0]
+            vel[0] = ti.max(vel[0], 0.0)
+        if pose[0] + hi[0] > self.wall_hi - gap:
+            pose[0] = self.wall_hi - gap - hi[0]
+            vel[0] = ti.min(vel[0], 0.0)
+        if pose[1] + lo[1] < self.wall_lo + gap:
+            pose[1] = self.wall_lo + gap - lo[1]
+            vel[1] = ti.max(vel[1], 0.0)
         self.s_pose[b] = pose
         self.s_vel[b] = vel
         self._update_spoon_aabb(b)
@@ -390,7 +416,8 @@ class MPMSimulator2D:
         base = ti.cast(xp * self.inv_dx - 0.5, ti.i32)
         fx = xp * self.inv_dx - ti.cast(base, ti.f32)
         w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
-        stress = -dt * 4.0 * self.stiffness[b] * self.p_vol * (self.J[b, p] - 1.0) * self.inv_dx * self.inv_dx
+        # water does not hold tension: stretched particles (J > 1) carry no pressure
+        stress = -dt * 4.0 * self.stiffness[b] * self.p_vol * ti.min(self.J[b, p] - 1.0, 0.0) * self.inv_dx * self.inv_dx
         affine = ti.Matrix([[stress, 0.0], [0.0, stress]]) + self.p_mass * self.C[b, p]
         mv = self.p_mass * self.v[b, p]
         for i, j in ti.static(ti.ndrange(3, 3)):
@@ -658,7 +685,6 @@ class MPMSimulator2D:
                     self._begin_control_step(b)
                 for s in range(n_sub):
                     if self.active[b] == 1:
-                        self._spoon_kinematics(b, dt)
                         self._grid_box_from_particles(b)
                         gb = self.gbox[b]
                         for i in range(gb[0], gb[1] + 1):
@@ -671,10 +697,12 @@ class MPMSimulator2D:
                             for j in range(gb[2], gb[3] + 1):
                                 self._grid_node(b, i, j, dt, True)
                         self._couple_balls(b, dt)
+                        # bodies move before G2P, so particles are projected out of where they now are
+                        self._rigid_step(b, dt)
+                        self._spoon_kinematics(b, dt)
                         self.pbox[b] = ti.Vector([1e9, -1e9, 1e9, -1e9])
                         for p in range(self.n_part[b]):
                             self._g2p(b, p, dt, True)
-                        self._rigid_step(b, dt)
                         self.time[b] += dt
                         if self.diverged[b] != 0:
                             self.active[b] = 0
@@ -687,11 +715,9 @@ class MPMSimulator2D:
                 self._begin_control_step(b)
 
     @ti.kernel
-    def _k_spoon_clear(self, dt: ti.f32):
+    def _k_clear(self):
         for b in range(self.B):
-            if self.active[b] == 1:
-                self._spoon_kinematics(b, dt)
-                self.fluid_mass[b] = 0.0
+            self.fluid_mass[b] = 0.0
         for b, i, j in self.grid_m:
             self._clear_node(b, i, j)
 
@@ -708,10 +734,12 @@ class MPMSimulator2D:
                 self._grid_node(b, i, j, dt, False)
 
     @ti.kernel
-    def _k_balls(self, dt: ti.f32):
+    def _k_bodies(self, dt: ti.f32):
         for b in range(self.B):
             if self.active[b] == 1:
                 self._couple_balls(b, dt)
+                self._rigid_step(b, dt)
+                self._spoon_kinematics(b, dt)
 
     @ti.kernel
     def _k_g2p(self, dt: ti.f32):
@@ -720,10 +748,9 @@ class MPMSimulator2D:
                 self._g2p(b, p, dt, False)
 
     @ti.kernel
-    def _k_rigid(self, dt: ti.f32):
+    def _k_end(self, dt: ti.f32):
         for b in range(self.B):
             if self.active[b] == 1:
-                self._rigid_step(b, dt)
                 self.time[b] += dt
                 if self.diverged[b] != 0:
                     self.active[b] = 0
@@ -732,12 +759,12 @@ class MPMSimulator2D:
         for _ in range(n_ctrl):
             self._k_begin()
             for _ in range(n_sub):
-                self._k_spoon_clear(dt)
+                self._k_clear()
                 self._k_p2g(dt)
                 self._k_grid(dt)
-                self._k_balls(dt)
+                self._k_bodies(dt)
                 self._k_g2p(dt)
-                self._k_rigid(dt)
+                self._k_end(dt)
 
     # ------------------------------------------------------------------ reset
     @ti.kernel

@@ -80,7 +80,7 @@ class ScriptedScoop:
         self.side = torch.where(self.phase == APPROACH, torch.where(bxy[:, 0] > 0.5, -1.0, 1.0), self.side)
         offset_x = bxy[:, 0] + self.side * (0.5 * w + r + h + 0.02)
         y_above = torch.full((B,), self.water_level + 0.08)
-        y_low = torch.maximum(bxy[:, 1] - r - h - 0.03, torch.full((B,), self.floor + 0.5 * t + 0.01))
+        y_low = torch.maximum(bxy[:, 1] - r - h - 0.03, self.floor + 0.5 * t + 0.01)
         y_hold = torch.full((B,), self.water_level + self.hold_height)
         goal = torch.stack([offset_x, y_above], -1)
         goal = torch.where((self.phase == DIP)[:, None], torch.stack([offset_x, y_low], -1), goal)

@@ -1,0 +1,52 @@
+"""Measurements on simulator state used by several tests (physics checked against laws, not itself)."""
+import torch
+
+from torchrl_fluid.sim.layout import pool_box, submerged_fraction
+from torchrl_fluid.sim.spoon import spoon_sdf
+
+
+def water_particles(sim, scene):
+    x, v, mask = sim.particles()
+    return x[scene][mask[scene]], v[scene][mask[scene]]
+
+
+def kinetic_energy(sim, scene):
+    _, v = water_particles(sim, scene)
+    return 0.5 * sim.p_mass * (v**2).sum().item()
+
+
+def surface_heights(sim, scene, x_lo, x_hi, bins):
+    """Highest particle per column bin (the free surface), for columns within [x_lo, x_hi]."""
+    x, _ = water_particles(sim, scene)
+    edges = torch.linspace(x_lo, x_hi, bins + 1)
+    tops = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        col = x[(x[:, 0] >= a) & (x[:, 0] < b)]
+        tops.append(col[:, 1].max().item())
+    return torch.tensor(tops)
+
+
+def water_level_away_from(sim, scene, x_centre, clearance=0.15, bins=24):
+    """Free-surface height far from a ball: median of column tops, plus half a particle spacing."""
+    from torchrl_fluid.sim.layout import tank_walls
+
+    lo, hi = tank_walls(sim.cfg)
+    tops = surface_heights(sim, scene, lo + 0.01, hi - 0.01, bins)
+    edges = torch.linspace(lo + 0.01, hi - 0.01, bins + 1)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    far = (centres - x_centre).abs() > clearance
+    spacing = 1.0 / (sim.n * sim.cfg.particles_per_cell)
+    return tops[far].median().item() + 0.5 * spacing
+
+
+def fraction_inside_bodies(sim, tol_cells=0.05):
+    """Fraction of water particles (all scenes) deeper than tol inside a ball or the spoon."""
+    x, _, mask = sim.particles()
+    st = sim.state(grid=False)
+    tol = tol_cells * sim.dx
+    inside = torch.zeros_like(mask)
+    d = (x[:, :, None, :] - st.balls[:, None, :, :2]).norm(dim=-1)  # (B, P, N)
+    inside |= ((d < st.ball_radius[:, None, :] - tol) & st.ball_mask[:, None, :]).any(-1)
+    inside |= spoon_sdf(x, st.spoon[:, :3], st.spoon_shape) < -tol
+    inside &= mask
+    return inside.sum().item() / mask.sum().item()
