@@ -416,8 +416,8 @@ class MPMSimulator2D:
         base = ti.cast(xp * self.inv_dx - 0.5, ti.i32)
         fx = xp * self.inv_dx - ti.cast(base, ti.f32)
         w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
-        # water does not hold tension: stretched particles (J > 1) carry no pressure
-        stress = -dt * 4.0 * self.stiffness[b] * self.p_vol * ti.min(self.J[b, p] - 1.0, 0.0) * self.inv_dx * self.inv_dx
+        # J <= 1 always (see _g2p): pressure stiffness * (1 - J) is never a tension
+        stress = -dt * 4.0 * self.stiffness[b] * self.p_vol * (self.J[b, p] - 1.0) * self.inv_dx * self.inv_dx
         affine = ti.Matrix([[stress, 0.0], [0.0, stress]]) + self.p_mass * self.C[b, p]
         mv = self.p_mass * self.v[b, p]
         for i, j in ti.static(ti.ndrange(3, 3)):
@@ -576,10 +576,12 @@ class MPMSimulator2D:
             self.diverged[b] = 2
         lo, hi = 1.0 * self.dx, 1.0 - 2.0 * self.dx
         xn = ti.min(ti.max(xn, lo), hi)
-        Jn = self.J[b, p] * (1.0 + dt * new_C.trace())
-        if not (Jn > 0.05 and Jn < 20.0):
+        # Water holds no tension, so J > 1 would only store a stretch that never acts:
+        # capping it at 1 lets separated water rejoin at zero pressure (free-surface behaviour).
+        Jn = ti.min(self.J[b, p] * (1.0 + dt * new_C.trace()), 1.0)
+        if not (Jn > 0.05):
             self.diverged[b] = 3
-            Jn = ti.min(ti.max(Jn, 0.05), 20.0)
+            Jn = ti.max(Jn, 0.05)
         self.x[b, p] = xn
         self.v[b, p] = new_v
         self.C[b, p] = new_C

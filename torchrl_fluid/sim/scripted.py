@@ -80,7 +80,7 @@ class ScriptedScoop:
         self.side = torch.where(self.phase == APPROACH, torch.where(bxy[:, 0] > 0.5, -1.0, 1.0), self.side)
         offset_x = bxy[:, 0] + self.side * (0.5 * w + r + h + 0.02)
         y_above = torch.full((B,), self.water_level + 0.08)
-        y_low = torch.maximum(bxy[:, 1] - r - h - 0.03, self.floor + 0.5 * t + 0.01)
+        y_low = torch.maximum(bxy[:, 1] - r - h - 0.05, self.floor + 0.5 * t + 0.015)
         y_hold = torch.full((B,), self.water_level + self.hold_height)
         goal = torch.stack([offset_x, y_above], -1)
         goal = torch.where((self.phase == DIP)[:, None], torch.stack([offset_x, y_low], -1), goal)
@@ -89,12 +89,19 @@ class ScriptedScoop:
         goal = torch.where(((self.phase == LIFT) | (self.phase == HOLD))[:, None], lift_goal, goal)
         err = (goal - pos).norm(dim=-1)
         reached = (err < self.tol) & (vel.norm(dim=-1) < 0.5)
-        slide_done = (self.phase == SLIDE) & ((pos[:, 0] - bxy[:, 0]).abs() < 0.01)
+        slide_done = (self.phase == SLIDE) & ((pos[:, 0] - bxy[:, 0]).abs() < 0.2 * w)
         advance = ((self.phase == APPROACH) | (self.phase == DIP) | (self.phase == LIFT)) & reached
         advance |= slide_done
         self.anchor = torch.where((slide_done)[:, None], pos, self.anchor)
         self.phase = torch.where(advance, (self.phase + 1).clamp_max(HOLD), self.phase)
-        acc_xy = self.kp * (goal - pos) - self.kd * vel
+        # velocity-limited PD: slow near the ball so the spoon's wake does not push it away
+        vmax = torch.full((B,), 1.5)
+        vmax = torch.where(self.phase == DIP, torch.full((B,), 0.8), vmax)
+        vmax = torch.where(self.phase == SLIDE, torch.full((B,), 0.35), vmax)
+        vmax = torch.where(self.phase == LIFT, torch.full((B,), 0.6), vmax)
+        v_des = (self.kp / self.kd) * (goal - pos)
+        v_des = v_des * (vmax / v_des.norm(dim=-1).clamp_min(1e-9)).clamp(max=1.0)[:, None]
+        acc_xy = self.kd * (v_des - vel)
         acc_w = self.kp * (0.0 - spoon[:, 2]) - self.kd * spoon[:, 5]
         cmd = torch.cat([acc_xy, acc_w[:, None]], -1)
         return torch.maximum(torch.minimum(cmd, self.hi), self.lo)

@@ -8,7 +8,7 @@ import torch
 DIVERGENCE_REASONS = {
     1: "non-finite particle state",
     2: "particle speed above dx/dt (a particle crossed a cell in one substep)",
-    3: "particle volume ratio J left [0.05, 20]",
+    3: "particle volume ratio J fell below 0.05 (extreme compression)",
     4: "non-finite or runaway ball velocity",
 }
 

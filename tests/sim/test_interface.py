@@ -1,0 +1,225 @@
+"""Batched interface of the 2D simulator: resets, determinism, layouts, divergence, bad input."""
+import pytest
+import torch
+
+from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, SimulationDiverged
+from torchrl_fluid.sim.layout import pool_box
+
+CFG = dict(resolution=64, batch_size=3, max_balls=4)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return MPMSimulator2D(MPM2DConfig(**CFG))
+
+
+def params(n=3, **kw):
+    p = SceneParams2D.default(n, max_balls=4, num_balls=3, density_ratio=0.8, **kw)
+    return p
+
+
+def snapshot(sim):
+    x, v, _ = sim.particles()
+    st = sim.state()
+    return {"x": x, "v": v, "J": sim.particle_J(), **st.to_dict()}
+
+
+def assert_same(a, b, rows=slice(None)):
+    for k in a:
+        assert torch.equal(a[k][rows], b[k][rows]), k
+
+
+def commands(gen, B=3):
+    return (torch.rand(B, 3, generator=gen) * 2 - 1) * torch.tensor([50.0, 50.0, 150.0])
+
+
+def test_state_shapes_and_types(sim):
+    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+    sim.step(torch.zeros(3, 3))
+    st = sim.state()
+    B, N, n = 3, 4, 64
+    assert st.grid_velocity.shape == (B, 2, n, n)
+    assert st.balls.shape == (B, N, 6) and st.ball_mask.shape == (B, N)
+    assert st.spoon.shape == (B, 6) and st.spoon_force.shape == (B, 2) and st.spoon_torque.shape == (B,)
+    assert st.in_spoon.dtype == torch.bool and st.contacts.shape == (B, N, 3)
+    assert st.ball_mask.sum(-1).tolist() == [3, 3, 3]
+    assert (st.balls[~st.ball_mask] == 0).all()
+    # velocity field holds water motion only where water is
+    assert st.grid_velocity[:, :, 40:, :].abs().max() == 0  # above the pool (y > 0.6) is dry
+
+
+def test_same_seed_same_rollout_other_seed_other_rollout(sim):
+    runs = []
+    for seed in (0, 0, 1):
+        sim.reset(params(), generator=torch.Generator().manual_seed(seed))
+        g = torch.Generator().manual_seed(5)
+        for _ in range(10):
+            sim.step(commands(g))
+        runs.append(snapshot(sim))
+    assert_same(runs[0], runs[1])
+    assert not torch.equal(runs[0]["balls"], runs[2]["balls"])
+
+
+def test_partial_reset_changes_only_flagged_scenes(sim):
+    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(3)
+    for _ in range(5):
+        sim.step(commands(g))
+    before = snapshot(sim)
+    new = params(1, gravity=20.0)
+    sim.reset(new, env_ids=torch.tensor([False, True, False]), generator=torch.Generator().manual_seed(9))
+    after = snapshot(sim)
+    assert_same(before, after, rows=[0, 2])
+    assert not torch.equal(before["x"][1], after["x"][1])
+    assert after["time"][1] == 0 and after["time"][0] > 0
+    assert sim.params.gravity.tolist() == [40.0, 20.0, 40.0]
+
+
+def test_reset_restores_a_scene_fully(sim):
+    """A scene reset mid-run then stepped equals a fresh run with the same seed."""
+    g = torch.Generator().manual_seed(2)
+    cmds = [commands(g) for _ in range(6)]
+    sim.reset(params(), generator=torch.Generator().manual_seed(4))
+    for c in cmds:
+        sim.step(c)
+    fresh = snapshot(sim)
+    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+    for c in cmds[:3]:
+        sim.step(c)
+    sim.reset(params(), generator=torch.Generator().manual_seed(4))
+    for c in cmds:
+        sim.step(c)
+    assert_same(fresh, snapshot(sim))
+
+
+def test_parameters_change_at_reset_without_recompiling(sim):
+    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+    sim.step(torch.zeros(3, 3))
+    kernel = MPMSimulator2D._step_owned
+    compiled = len(getattr(kernel, "_primal").compiled_kernels) if hasattr(kernel, "_primal") else None
+    p = SceneParams2D.sample(3, generator=torch.Generator().manual_seed(1), max_balls=4, num_balls=2)
+    sim.reset(p, generator=torch.Generator().manual_seed(1))
+    sim.step(torch.zeros(3, 3))
+    if compiled is not None:
+        assert len(kernel._primal.compiled_kernels) == compiled
+    torch.testing.assert_close(sim.params.gravity, p.gravity)
+    assert sim.state().ball_mask.sum(-1).tolist() == [2, 2, 2]
+
+
+def test_owned_and_atomic_layouts_agree():
+    out = []
+    for layout in ("owned", "atomic"):
+        s = MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=2, max_balls=2, layout=layout))
+        s.reset(SceneParams2D.default(2, max_balls=2, num_balls=2, density_ratio=0.7, ball_radius=0.06),
+                generator=torch.Generator().manual_seed(0))
+        g = torch.Generator().manual_seed(1)
+        for _ in range(5):
+            s.step(commands(g, 2))
+        out.append(s.state())
+    torch.testing.assert_close(out[0].balls, out[1].balls, atol=2e-3, rtol=0)
+    torch.testing.assert_close(out[0].spoon, out[1].spoon, atol=1e-4, rtol=0)
+    torch.testing.assert_close(out[0].fluid_mass, out[1].fluid_mass, rtol=1e-4, atol=0)
+
+
+def test_divergence_raises_naming_the_scene(sim):
+    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+    sim.v[1, 0] = [float("nan"), 0.0]  # poison one particle of scene 1
+    with pytest.raises(SimulationDiverged, match=r"scene 1 diverged: .*gravity"):
+        sim.step(torch.zeros(3, 3))
+
+
+def test_divergence_flag_freezes_only_that_scene():
+    s = MPMSimulator2D(MPM2DConfig(**CFG, on_divergence="flag"))
+    s.reset(params(), generator=torch.Generator().manual_seed(0))
+    s.v[2, 5] = [1e9, 0.0]  # a runaway particle in scene 2
+    s.step(torch.zeros(3, 3))
+    s.step(torch.zeros(3, 3))
+    st = s.state()
+    assert st.diverged.tolist() == [False, False, True]
+    for v in st.to_dict().values():
+        if v.is_floating_point():
+            assert torch.isfinite(v).all()
+    assert st.time[0] > st.time[2]  # the flagged scene stopped, the others went on
+    s.reset(params(1), env_ids=[2])
+    s.step(torch.zeros(3, 3))
+    assert not s.state().diverged.any()
+
+
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("gravity", torch.tensor([40.0, 150.0, 40.0]), r"gravity must lie in \[0.0, 100.0\]"),
+        ("gravity", torch.tensor([40.0, float("nan"), 40.0]), "gravity must be finite"),
+        ("stiffness", torch.tensor([800.0, 800.0, 3000.0]), "max_stiffness=1000"),
+        ("stiffness", torch.tensor([800.0, 10.0, 800.0]), r"stiffness must lie in \[50.0, 5000.0\]"),
+        ("density_ratio", torch.full((3, 4), 5.0), r"density_ratio must lie in \[0.2, 3.0\]"),
+        ("ball_radius", torch.full((3, 4), 0.5), r"ball_radius must lie in"),
+        ("num_balls", torch.tensor([1, 2, 9]), r"num_balls must lie in \[0, 4\]"),
+        ("gravity", torch.tensor([40.0, 40.0]), "params describe 2 scenes but 3 scenes are being reset"),
+        ("stiffness", torch.tensor([800.0, 800.0]), r"stiffness must have shape \(3,\)"),
+        ("density_ratio", torch.full((3, 2), 1.0), r"density_ratio must have shape \(3, 4\)"),
+        ("spoon_shape", torch.tensor([[0.2, 0.08, 0.0, 0.15, 0.001]] * 3), "spoon_thickness must lie in"),
+        ("spoon_shape", torch.tensor([[0.9, 0.08, 0.0, 0.15, 0.03]] * 3), "spoon_width must lie in"),
+        ("ball_position", torch.full((3, 4, 2), -1.0), "ball_position must keep every ball inside"),
+        ("spoon_pose", torch.tensor([[0.5, 0.5, 9.0]] * 3), "spoon_pose must lie within"),
+    ],
+)
+def test_bad_parameters_raise_clear_errors(sim, field, value, match):
+    p = params()
+    setattr(p, field, value)
+    with pytest.raises(ValueError, match=match):
+        sim.reset(p)
+
+
+@pytest.mark.parametrize(
+    "command, match",
+    [
+        (torch.zeros(2, 3), r"shape \(3, 3\)"),
+        (torch.zeros(3, 2), r"shape \(3, 3\)"),
+        (torch.zeros(3, 3, dtype=torch.int64), "floating-point"),
+        (torch.tensor([[0.0, 0.0, 0.0], [float("nan"), 0, 0], [0, 0, 0]]), r"finite; scenes \[1\]"),
+        (torch.tensor([[float("inf"), 0.0, 0.0]] * 3), "finite"),
+        ([[0.0] * 3] * 3, "torch.Tensor"),
+    ],
+)
+def test_bad_commands_raise_clear_errors(sim, command, match):
+    sim.reset(params())
+    with pytest.raises(ValueError, match=match):
+        sim.step(command)
+
+
+def test_commands_are_clipped_to_table9_bounds(sim):
+    sim.reset(params())
+    p0 = sim.state(grid=False).spoon.clone()
+    sim.step(torch.tensor([[1e6, 0.0, 0.0]] * 3))
+    p1 = sim.state(grid=False).spoon
+    # velocity after one step is a_max * dt = 50 * 0.012 = 0.6 (below the 4 m/s bound)
+    torch.testing.assert_close(p1[:, 3], torch.full((3,), 50.0 * 0.012), atol=1e-4, rtol=0)
+    assert (p1[:, 0] > p0[:, 0]).all()
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(resolution=16), r"resolution must be an int in \[32, 1024\]"),
+        (dict(resolution=128.0), "resolution must be an int"),
+        (dict(batch_size=0), "batch_size must be an int >= 1"),
+        (dict(layout="fast"), "layout must be"),
+        (dict(water_depth=0.95), r"water_depth must lie in \[0, 0.8\]"),
+        (dict(spoon_velocity_bounds=((1, 1, 1), (0, 0, 0))), "spoon_velocity_bounds"),
+        (dict(on_divergence="ignore"), "on_divergence"),
+    ],
+)
+def test_bad_config_raises(kw, match):
+    with pytest.raises(ValueError, match=match):
+        MPMSimulator2D(MPM2DConfig(**kw))
+
+
+def test_bad_env_ids(sim):
+    sim.reset(params())
+    with pytest.raises(ValueError, match=r"env_ids must lie in \[0, 2\]"):
+        sim.reset(params(1), env_ids=[5])
+    with pytest.raises(ValueError, match="3 entries"):
+        sim.reset(params(1), env_ids=torch.tensor([True, False]))
+    with pytest.raises(ValueError, match="params describe 3 scenes but 1"):
+        sim.reset(params(3), env_ids=[0])

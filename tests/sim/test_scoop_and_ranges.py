@@ -1,0 +1,58 @@
+"""End-to-end behaviour: a scripted scoop lifts a ball; random commands at the range corners stay finite."""
+import itertools
+
+import pytest
+import torch
+
+from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, ScriptedScoop
+from torchrl_fluid.sim.layout import pool_box
+
+
+def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():
+    # default parameters, and two corners of the paper's gravity x stiffness ranges
+    # (light soft water / heavy stiff water), with floating balls of density ratio 0.7 and 0.5
+    cfg = MPM2DConfig(resolution=96, batch_size=3, max_balls=5)
+    sim = MPMSimulator2D(cfg)
+    p = SceneParams2D.default(3, max_balls=5, num_balls=5, density_ratio=0.7)
+    p.gravity = torch.tensor([40.0, 10.0, 70.0])
+    p.stiffness = torch.tensor([800.0, 500.0, 1000.0])
+    p.density_ratio[1] = 0.5
+    sim.reset(p, generator=torch.Generator().manual_seed(0))
+    _, _, y0, y1 = pool_box(cfg)
+    ctrl = ScriptedScoop(3, water_level=y1, floor=y0)
+    for _ in range(260):
+        sim.step(ctrl.from_state(sim.state(grid=False)))
+    st = sim.state(grid=False)
+    rows = torch.arange(3)
+    target = ctrl.target
+    assert (ctrl.phase == 4).all(), f"phases {ctrl.phase.tolist()}"
+    assert st.in_spoon[rows, target].all(), f"in spoon: {st.in_spoon.tolist()}"
+    ball_y = st.balls[rows, target, 1]
+    assert (ball_y - st.ball_radius[rows, target] > y1 + 0.02).all(), "ball not above the water"
+
+
+@pytest.mark.slow
+def test_random_commands_at_range_corners_stay_finite():
+    corners = list(itertools.product((10.0, 70.0), (500.0, 1000.0), (0.5, 1.6)))
+    B = len(corners)
+    sim = MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=B, max_balls=5))
+    p = SceneParams2D.default(B, max_balls=5, num_balls=5)
+    p.gravity = torch.tensor([c[0] for c in corners])
+    p.stiffness = torch.tensor([c[1] for c in corners])
+    p.density_ratio = torch.tensor([[c[2]] * 5 for c in corners])
+    # alternate the spoon between its narrowest parallelogram and widest bowl
+    p.spoon_shape = torch.tensor([[0.12, 0.05, -0.5, 0.0, 0.025], [0.3, 0.12, 0.5, 0.6, 0.04]] * (B // 2))
+    sim.reset(p, generator=torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(0)
+    scale = torch.tensor([50.0, 50.0, 150.0])
+    for t in range(500):
+        if t % 5 == 0:
+            cmd = (torch.rand(B, 3, generator=gen) * 2 - 1) * scale
+        sim.step(cmd)  # raises SimulationDiverged on any non-finite or runaway scene
+    st = sim.state()
+    x, v, m = sim.particles()
+    assert torch.isfinite(x[m]).all() and torch.isfinite(v[m]).all()
+    for value in st.to_dict().values():
+        if value.is_floating_point():
+            assert torch.isfinite(value).all()
+    assert not st.diverged.any()
