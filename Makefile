@@ -1,0 +1,29 @@
+# Two commands do everything on a fresh machine (Python 3.10+):
+#   make demo   - install into .venv (first time) and run the main job
+#   make test   - install into .venv (first time) and run the test suite
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-all bench install clean
+
+$(STAMP): pyproject.toml requirements-lock.txt
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -c requirements-lock.txt -e '.[test]'
+	$(PY) -c "import torchrl._torchrl, taichi, torchrl_fluid.sim" >/dev/null
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m torchrl_fluid.demo --out demo_output
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) benchmarks/sim2d.py
+
+clean:
+	rm -rf $(VENV) demo_output .pytest_cache
