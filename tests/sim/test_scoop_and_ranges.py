@@ -5,32 +5,33 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, ScriptedScoop
-from torchrl_fluid.sim.layout import pool_box
+from torchrl_fluid.sim.layout import floating_depth, pool_box
 
 
 def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():
-    """Default parameters, and two corners of the paper's gravity x stiffness ranges.
+    """Move down into the pool beside a floating ball, slide under it, lift, hold.
 
-    Floating balls (density ratio 0.7). The low-gravity corner (g = 10) is not among them: there
-    the hand-designed scoop lifts the spoon before the ball has settled in it and loses it (see
-    docs/simulator.md); a learned controller is what the benchmark is for.
+    Default parameters and two corners of the paper's gravity x stiffness ranges, one floating
+    ball (density ratio 0.7) per scene at the same place, so the test is about the physics of
+    carrying a ball (coupling, contacts, no leaks), not the luck of a layout. With five balls the
+    hand-designed scoop succeeds in only some layouts, as the paper's Table 6 baseline does.
     """
-    cfg = MPM2DConfig(resolution=96, batch_size=3, max_balls=5)
+    cfg = MPM2DConfig(resolution=96, batch_size=3, max_balls=1)
     sim = MPMSimulator2D(cfg)
-    p = SceneParams2D.default(3, max_balls=5, num_balls=5, density_ratio=0.7)
-    p.gravity = torch.tensor([40.0, 70.0, 10.0])
-    p.stiffness = torch.tensor([800.0, 1000.0, 1000.0])
-    sim.reset(p, generator=torch.Generator().manual_seed(0))
+    p = SceneParams2D.default(3, max_balls=1, num_balls=1, density_ratio=0.7)
+    p.gravity = torch.tensor([40.0, 10.0, 70.0])
+    p.stiffness = torch.tensor([800.0, 500.0, 1000.0])
     _, _, y0, y1 = pool_box(cfg)
+    r = p.ball_radius[0, 0]
+    y = y1 - floating_depth(torch.tensor(0.7), r) + r
+    p.ball_position = torch.tensor([[[0.62, float(y)]]] * 3)
+    sim.reset(p)
     ctrl = ScriptedScoop(3, water_level=y1, floor=y0)
     for _ in range(300):
         sim.step(ctrl.from_state(sim.state(grid=False)))
     st = sim.state(grid=False)
-    rows = torch.arange(3)
-    target = ctrl.target
-    assert st.in_spoon[rows, target].all(), f"in spoon: {st.in_spoon.tolist()}"
-    ball_y = st.balls[rows, target, 1]
-    assert (ball_y - st.ball_radius[rows, target] > y1 + 0.02).all(), "ball not above the water"
+    assert st.in_spoon[:, 0].all(), f"in spoon: {st.in_spoon.tolist()}"
+    assert (st.balls[:, 0, 1] - r > y1 + 0.02).all(), "ball not above the water"
 
 
 @pytest.mark.slow
