@@ -38,8 +38,14 @@ MPM128_RUNNER = textwrap.dedent(
     physics = physics.replace("ti.init(arch=ti.gpu)", "ti.init(arch=ti.cpu, offline_cache=True)")
     physics = re.sub(r"^print\\(.*$", "", physics, flags=re.M)
     physics = re.sub(r"n_particles, n_grid = 9000 \\* quality\\*\\*2", f"n_particles, n_grid = {n_particles}", physics)
-    ns = {}
-    exec(compile(physics, "mpm128_physics", "exec"), ns)
+    import importlib.util, tempfile
+    # Taichi reads kernel source from files: load the patched physics from a temporary module
+    path = Path(tempfile.mkdtemp()) / "mpm128_physics.py"
+    path.write_text(physics)
+    spec = importlib.util.spec_from_file_location("mpm128_physics", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    ns = vars(module)
     ns["reset"](); ns["gravity"][None] = [0, -1]
     for _ in range(20): ns["substep"]()                          # compile and warm up
     ns["ti"].sync()
