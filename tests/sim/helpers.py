@@ -1,7 +1,6 @@
 """Measurements on simulator state used by several tests (physics checked against laws, not itself)."""
 import torch
 
-from torchrl_fluid.sim.layout import pool_box, submerged_fraction
 from torchrl_fluid.sim.spoon import spoon_sdf
 
 

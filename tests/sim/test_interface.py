@@ -3,7 +3,6 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, SimulationDiverged
-from torchrl_fluid.sim.layout import pool_box
 
 CFG = dict(resolution=64, batch_size=3, max_balls=4)
 
@@ -93,16 +92,17 @@ def test_reset_restores_a_scene_fully(sim):
 
 
 def test_parameters_change_at_reset_without_recompiling(sim):
+    compiled = MPMSimulator2D._step_owned._primal.compiled_kernels  # Taichi's per-instantiation cache
     sim.reset(params(), generator=torch.Generator().manual_seed(0))
     sim.step(torch.zeros(3, 3))
-    kernel = MPMSimulator2D._step_owned
-    compiled = len(getattr(kernel, "_primal").compiled_kernels) if hasattr(kernel, "_primal") else None
+    before = len(compiled)
     p = SceneParams2D.sample(3, generator=torch.Generator().manual_seed(1), max_balls=4, num_balls=2)
+    p.spoon_shape[:, 2] = torch.tensor([-0.4, 0.0, 0.4])
     sim.reset(p, generator=torch.Generator().manual_seed(1))
     sim.step(torch.zeros(3, 3))
-    if compiled is not None:
-        assert len(kernel._primal.compiled_kernels) == compiled
+    assert len(compiled) == before, "new per-scene parameters compiled a new kernel"
     torch.testing.assert_close(sim.params.gravity, p.gravity)
+    torch.testing.assert_close(sim.state().spoon_shape, p.spoon_shape)
     assert sim.state().ball_mask.sum(-1).tolist() == [2, 2, 2]
 
 

@@ -1,5 +1,4 @@
 """The 2D MPM simulator against physical laws: conservation, rest, Archimedes, free fall."""
-import math
 
 import pytest
 import torch

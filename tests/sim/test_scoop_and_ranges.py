@@ -4,7 +4,7 @@ import itertools
 import pytest
 import torch
 
-from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, ScriptedScoop, SimulationDiverged
+from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, ScriptedScoop
 from torchrl_fluid.sim.layout import floating_depth, pool_box
 
 
@@ -35,11 +35,6 @@ def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    raises=SimulationDiverged, strict=True,
-    reason="known bug (issue 2 open): at gravity 10 / stiffness 500 with the widest bowl, water squeezed "
-    "between the spoon and the tank compresses below J = 0.05 and the scene is flagged as diverged",
-)
 def test_random_commands_at_range_corners_stay_finite():
     corners = list(itertools.product((10.0, 70.0), (500.0, 1000.0), (0.5, 1.6)))
     B = len(corners)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .spoon import spoon_local_points, spoon_sdf
+from .spoon import spoon_sdf
 
 
 @dataclass
@@ -79,7 +79,6 @@ def floating_depth(ratio: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
 
 def _draw_ball_x(n_balls: int, radius: torch.Tensor, x0: float, x1: float, gen, gap: float) -> torch.Tensor:
     """Non-overlapping x positions along the pool (rejection, then an even spread if crowded)."""
-    xs = torch.zeros(n_balls)
     for attempt in range(200):
         cand = x0 + radius[:n_balls] + (x1 - x0 - 2 * radius[:n_balls]) * torch.rand(n_balls, generator=gen)
         order = torch.argsort(cand)

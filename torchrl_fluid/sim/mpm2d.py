@@ -37,14 +37,14 @@ simulator; Taichi's offline cache keeps the compiled kernels across runs.
 
 
 import math
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, asdict
 
 import taichi as ti
 import torch
 
 from .params import SceneParams2D, VALID_RANGES
 from .runtime import ensure_taichi
-from .spoon import balls_in_spoon, spoon_sdf
+from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout as _layout
 
@@ -321,25 +321,25 @@ class MPMSimulator2D:
         return p[0] >= a[0] and p[0] <= a[1] and p[1] >= a[2] and p[1] <= a[3]
 
     @ti.func
-    def _update_spoon_aabb(self, b):
-        pose = self.s_pose[b]
-        c, s = ti.cos(pose[2]), ti.sin(pose[2])
+    def _spoon_extent(self, b, angle):
+        """Bounds (lo, hi) of the spoon's centre-line points, rotated by ``angle``, relative to its origin."""
+        c, s = ti.cos(angle), ti.sin(angle)
         p0, p1, pl, pr = self._spoon_points(b)
         lo = ti.Vector([1e9, 1e9])
         hi = ti.Vector([-1e9, -1e9])
-        for k in ti.static(range(4)):
-            q = p0
-            if k == 1:
-                q = p1
-            elif k == 2:
-                q = pl
-            elif k == 3:
-                q = pr
-            w = ti.Vector([pose[0] + c * q[0] - s * q[1], pose[1] + s * q[0] + c * q[1]])
+        for q in ti.static([p0, p1, pl, pr]):
+            w = ti.Vector([c * q[0] - s * q[1], s * q[0] + c * q[1]])
             lo = ti.min(lo, w)
             hi = ti.max(hi, w)
+        return lo, hi
+
+    @ti.func
+    def _update_spoon_aabb(self, b):
+        pose = self.s_pose[b]
+        lo, hi = self._spoon_extent(b, pose[2])
         margin = 0.5 * self.s_shape[b][4] + 2.5 * self.dx
-        self.s_aabb[b] = ti.Vector([lo[0] - margin, hi[0] + margin, lo[1] - margin, hi[1] + margin])
+        self.s_aabb[b] = ti.Vector([pose[0] + lo[0] - margin, pose[0] + hi[0] + margin,
+                                    pose[1] + lo[1] - margin, pose[1] + hi[1] + margin])
 
     # --------------------------------------------------------------- substeps
     @ti.func
@@ -365,32 +365,18 @@ class MPMSimulator2D:
             if pose[d] > phi[d]:
                 pose[d] = phi[d]
                 vel[d] = ti.min(vel[d], 0.0)
-        # the tank's walls and floor stop the spoon (a gap of one cell lets water escape)
-        c, s = ti.cos(pose[2]), ti.sin(pose[2])
-        p0, p1, pl, pr = self._spoon_points(b)
-        lo = ti.Vector([1e9, 1e9])
-        hi = ti.Vector([-1e9, -1e9])
-        for k in ti.static(range(4)):
-            q = p0
-            if k == 1:
-                q = p1
-            elif k == 2:
-                q = pl
-            elif k == 3:
-                q = pr
-            w = ti.Vector([c * q[0] - s * q[1], s * q[0] + c * q[1]])
-            lo = ti.min(lo, w)
-            hi = ti.max(hi, w)
-        gap = 0.5 * self.s_shape[b][4] + self.dx
-        if pose[0] + lo[0] < self.wall_lo + gap:
-            pose[0] = self.wall_lo + gap - lo[0]
-            vel[0] = ti.max(vel[0], 0.0)
-        if pose[0] + hi[0] > self.wall_hi - gap:
-            pose[0] = self.wall_hi - gap - hi[0]
-            vel[0] = ti.min(vel[0], 0.0)
-        if pose[1] + lo[1] < self.wall_lo + gap:
-            pose[1] = self.wall_lo + gap - lo[1]
-            vel[1] = ti.max(vel[1], 0.0)
+        # The tank stops the spoon short of its walls, floor and ceiling. The gap (three cells)
+        # is wide enough for MPM water to flow out through it: a thinner one traps water
+        # against the wall, where a kinematic spoon can compress it without bound.
+        lo, hi = self._spoon_extent(b, pose[2])
+        gap = 0.5 * self.s_shape[b][4] + 3.0 * self.dx
+        for d in ti.static(range(2)):
+            if pose[d] + lo[d] < self.wall_lo + gap:
+                pose[d] = self.wall_lo + gap - lo[d]
+                vel[d] = ti.max(vel[d], 0.0)
+            if pose[d] + hi[d] > self.wall_hi - gap:
+                pose[d] = self.wall_hi - gap - hi[d]
+                vel[d] = ti.min(vel[d], 0.0)
         self.s_pose[b] = pose
         self.s_vel[b] = vel
         self._update_spoon_aabb(b)
@@ -681,6 +667,9 @@ class MPMSimulator2D:
     # ------------------------------------------------- owned layout (CPU): one launch
     @ti.kernel
     def _step_owned(self, n_ctrl: ti.i32, n_sub: ti.i32, dt: ti.f32):
+        # one scene per task: without block_dim=1 the CPU backend hands a whole block of
+        # scenes (all of them, for small B) to one thread
+        ti.loop_config(block_dim=1)
         for b in range(self.B):
             for _ in range(n_ctrl):
                 if self.active[b] == 1:
