@@ -33,7 +33,7 @@ MPM128_RUNNER = textwrap.dedent(
     n_particles, substeps = int(sys.argv[1]), int(sys.argv[2])
     src = (Path(taichi.__file__).parent / "examples" / "simulation" / "mpm128.py").read_text()
     physics = src.split("gui = ti.GUI")[0]                      # everything before the window
-    physics = physics.replace("ti.init(arch=ti.gpu)", "ti.init(arch=ti.cpu, offline_cache=True)")
+    physics = physics.replace("ti.init(arch=ti.gpu)", "ti.init(arch=ti.cpu, offline_cache=False)")
     physics = re.sub(r"^print\\(.*$", "", physics, flags=re.M)
     physics = re.sub(r"n_particles, n_grid = 9000 \\* quality\\*\\*2", f"n_particles, n_grid = {n_particles}", physics)
     import importlib.util, tempfile
@@ -83,11 +83,13 @@ def bench_ours(resolution: int, batches: list[int], steps: int) -> tuple[dict, d
     return pss, eps, per_scene, substeps
 
 
-def bench_mpm128(n_particles: int, substeps: int) -> float:
+def bench_mpm128(n_particles: int, substeps: int) -> tuple[float, int]:
+    # mpm128's reset() splits particles in 3 equal groups; a remainder would land outside its grid
+    n_particles -= n_particles % 3
     env = dict(os.environ)
     out = subprocess.run([sys.executable, "-c", MPM128_RUNNER, str(n_particles), str(substeps)],
                          capture_output=True, text=True, env=env, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    return float(out.stdout.strip().splitlines()[-1]), n_particles
 
 
 def main() -> None:
@@ -99,8 +101,8 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores; torch {torch.__version__}", flush=True)
     pss, eps, per_scene, substeps = bench_ours(args.resolution, args.batches, args.steps)
-    ref = bench_mpm128(per_scene, args.mpm128_substeps)
-    print(f"mpm128 (taichi example physics, cpu, {per_scene} particles) {ref:.3e} particle-substeps/s", flush=True)
+    ref, ref_particles = bench_mpm128(per_scene, args.mpm128_substeps)
+    print(f"mpm128 (taichi example physics, cpu, {ref_particles} particles) {ref:.3e} particle-substeps/s", flush=True)
     top = max(args.batches)
     ratio = pss[top] / ref
     print(f"ratio vs mpm128 at B={top}: {ratio:.2f}x (goal >= 2.5x at B=8)", flush=True)
@@ -110,6 +112,7 @@ def main() -> None:
         "substeps_per_control_step": substeps,
         "particle_substeps_per_s": {str(b): round(v) for b, v in pss.items()},
         "env_steps_per_s": {str(b): round(v, 3) for b, v in eps.items()},
+        "mpm128_particles": ref_particles,
         "mpm128_particle_substeps_per_s": round(ref),
         "ratio_vs_mpm128": round(ratio, 3),
         "ratio_batch_size": top,

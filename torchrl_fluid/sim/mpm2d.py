@@ -54,6 +54,7 @@ TABLE9_VELOCITY_BOUNDS = ((-4.0, -4.0, -12.0), (4.0, 4.0, 12.0))
 TABLE9_ACCELERATION_BOUNDS = ((-50.0, -50.0, -150.0), (50.0, 50.0, 150.0))
 
 RESOLUTION_RANGE = (32, 1024)
+_SCENE_STRIDE = 512  # loop iterations per scene in the owned kernel (see _step_owned)
 
 
 @dataclass
@@ -667,10 +668,14 @@ class MPMSimulator2D:
     # ------------------------------------------------- owned layout (CPU): one launch
     @ti.kernel
     def _step_owned(self, n_ctrl: ti.i32, n_sub: ti.i32, dt: ti.f32):
-        # one scene per task: without block_dim=1 the CPU backend hands a whole block of
-        # scenes (all of them, for small B) to one thread
-        ti.loop_config(block_dim=1)
-        for b in range(self.B):
+        # Taichi's CPU backend hands loop iterations to threads in blocks of up to 512
+        # (loop_config(block_dim=...) does not change that), so a plain ``for b in range(B)``
+        # runs every scene on one thread. Spacing scenes 512 iterations apart puts each in
+        # its own block.
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
             for _ in range(n_ctrl):
                 if self.active[b] == 1:
                     self._begin_control_step(b)
