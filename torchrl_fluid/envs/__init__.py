@@ -1,0 +1,1 @@
+"""TorchRL environments on the simulators of :mod:`torchrl_fluid.sim`."""
