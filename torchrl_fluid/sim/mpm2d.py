@@ -888,6 +888,25 @@ class MPMSimulator2D:
             raise ValueError(f"env_ids must not repeat; got {t.tolist()}")
         return sorted(t.tolist())
 
+    def pause(self, env_ids) -> None:
+        """Stop stepping some scenes (they keep their state; ``reset`` resumes them).
+
+        A pool of simulators uses this to hold, per env scene, one live copy in
+        the simulator of that episode's resolution or solver: paused scenes cost
+        nothing in ``step``.
+        """
+        ids = self._scene_ids(env_ids)
+        if not self._has_reset:
+            raise RuntimeError("call reset() before pause()")
+        if ids:
+            flags = self.active.to_torch()
+            flags[torch.as_tensor(ids, dtype=torch.long)] = 0
+            self.active.from_torch(flags)
+
+    def pool_box(self) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) of the initial water block: y1 is the still-water level."""
+        return _layout.pool_box(self.cfg)
+
     # ------------------------------------------------------------------- step
     def _check_command(self, command) -> torch.Tensor:
         if not isinstance(command, torch.Tensor):

@@ -17,7 +17,7 @@ import torch
 VALID_RANGES: dict[str, tuple[float, float]] = {
     "gravity": (0.0, 100.0),  # paper: 10-70 (MPM), 30-50 (SPH)
     "stiffness": (50.0, 5000.0),  # paper's "Young's modulus": 500-1000
-    "density_ratio": (0.2, 3.0),  # ball density / water density; paper: 0.5-1.6
+    "density_ratio": (0.2, 3.0),  # ball density / water density (paper, as fluid/solid: 0.5-1.6)
     "ball_radius": (0.005, 0.1),  # in domain units (the tank is the unit square)
     "spoon_width": (0.06, 0.5),
     "spoon_height": (0.02, 0.25),
@@ -27,10 +27,14 @@ VALID_RANGES: dict[str, tuple[float, float]] = {
 }
 
 # The ranges the paper trains on (Table 6), used by the default sampler.
+# Table 6's column reads "Density Ratio 0.8-1.6" and its caption calls it the
+# "fluid-to-solid density"; our density_ratio is ball over water, so the
+# paper's range becomes 1/1.6-1/0.8 = 0.625-1.25 (most balls float, some rest
+# on the floor), which matches the text's balls "placed statically in water".
 PAPER_TRAIN_RANGES: dict[str, tuple[float, float]] = {
     "gravity": (10.0, 70.0),
     "stiffness": (500.0, 1000.0),
-    "density_ratio": (0.8, 1.6),
+    "density_ratio": (0.625, 1.25),
     "spoon_shear": (-0.5, 0.5),
 }
 

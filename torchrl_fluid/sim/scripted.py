@@ -17,8 +17,11 @@ class ScriptedScoop:
 
     Args:
         batch_size: scenes.
-        water_level: height of the free surface (the pool's top).
-        floor: height of the tank floor (inside the walls).
+        water_level: height of the free surface (the pool's top): a float or
+            a (B,) tensor (scenes of different resolutions differ slightly).
+        floor: height of the tank floor (inside the walls), float or (B,).
+        prefer_floating: pick the ball highest in the water first (a floating
+            one, which the spoon can get under) before the nearest in x.
         accel_bounds: (low, high) acceleration per axis (x, y, angle).
         kp, kd: PD gains on position and velocity.
         hold_height: how far above the water the spoon lifts the ball.
@@ -36,10 +39,12 @@ class ScriptedScoop:
         hold_height: float = 0.22,
         tolerance: float = 0.012,
         target: torch.Tensor | None = None,
+        prefer_floating: bool = True,
     ):
         self.B = batch_size
-        self.water_level = float(water_level)
-        self.floor = float(floor)
+        self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
+        self.floor = torch.as_tensor(floor, dtype=torch.float32).expand(batch_size).clone()
+        self.prefer_floating = prefer_floating
         self.lo = torch.tensor(accel_bounds[0], dtype=torch.float32)
         self.hi = torch.tensor(accel_bounds[1], dtype=torch.float32)
         self.kp, self.kd = kp, kd
@@ -56,9 +61,13 @@ class ScriptedScoop:
         self.phase[m] = APPROACH
         self.target[m] = -1
 
-    def _choose(self, balls, mask, spoon, choose):
-        """Pick the ball nearest the spoon in x, among those present."""
+    def _choose(self, balls, mask, spoon, choose, radius=None):
+        """Pick the ball nearest the spoon in x among those present (floating ones first)."""
         dx = (balls[..., 0] - spoon[:, None, 0]).abs()
+        if self.prefer_floating and radius is not None:
+            # a ball whose top is near the surface floats: the spoon can slide under it
+            floating = balls[..., 1] + radius > self.water_level[:, None] - 0.02
+            dx = dx + 10.0 * (~floating).float()
         dx = torch.where(mask, dx, torch.full_like(dx, 1e9))
         best = dx.argmin(-1)
         self.target = torch.where(choose, best, self.target)
@@ -69,7 +78,7 @@ class ScriptedScoop:
         B = self.B
         choose = (self.target < 0) & ball_mask.any(-1)
         if choose.any():
-            self._choose(balls, ball_mask, spoon, choose)
+            self._choose(balls, ball_mask, spoon, choose, ball_radius)
         idx = self.target.clamp_min(0)
         rows = torch.arange(B)
         bxy = balls[rows, idx, :2]
@@ -79,9 +88,9 @@ class ScriptedScoop:
         # come from the side with more room
         self.side = torch.where(self.phase == APPROACH, torch.where(bxy[:, 0] > 0.5, -1.0, 1.0), self.side)
         offset_x = bxy[:, 0] + self.side * (0.5 * w + r + h + 0.02)
-        y_above = torch.full((B,), self.water_level + 0.08)
+        y_above = self.water_level + 0.08
         y_low = torch.maximum(bxy[:, 1] - r - h - 0.05, self.floor + 0.5 * t + 0.015)
-        y_hold = torch.full((B,), self.water_level + self.hold_height)
+        y_hold = self.water_level + self.hold_height
         goal = torch.stack([offset_x, y_above], -1)
         goal = torch.where((self.phase == DIP)[:, None], torch.stack([offset_x, y_low], -1), goal)
         goal = torch.where((self.phase == SLIDE)[:, None], torch.stack([bxy[:, 0], y_low], -1), goal)
