@@ -1012,7 +1012,7 @@ class MPMSimulator2D:
         b_imp = self.bimpulse.to_torch()[:, :N] / self.cfg.control_dt
         contacts = self.bcontact.to_torch()[:, :N] == 1
         radius = self.br.to_torch()[:, :N]
-        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape) & mask
+        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape, radius) & mask
         state = SimState2D(
             balls=balls * mask[..., None],
             ball_mask=mask,

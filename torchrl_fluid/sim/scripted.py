@@ -22,6 +22,7 @@ class ScriptedScoop:
         floor: height of the tank floor (inside the walls), float or (B,).
         prefer_floating: pick the ball highest in the water first (a floating
             one, which the spoon can get under) before the nearest in x.
+        speeds: top speeds of the approach, dip, slide and lift phases.
         accel_bounds: (low, high) acceleration per axis (x, y, angle).
         kp, kd: PD gains on position and velocity.
         hold_height: how far above the water the spoon lifts the ball.
@@ -37,14 +38,16 @@ class ScriptedScoop:
         kp: float = 120.0,
         kd: float = 22.0,
         hold_height: float = 0.22,
-        tolerance: float = 0.012,
+        tolerance: float = 0.02,
         target: torch.Tensor | None = None,
         prefer_floating: bool = True,
+        speeds: tuple[float, float, float, float] = (3.0, 1.5, 0.5, 1.0),
     ):
         self.B = batch_size
         self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
         self.floor = torch.as_tensor(floor, dtype=torch.float32).expand(batch_size).clone()
         self.prefer_floating = prefer_floating
+        self.speeds = tuple(float(v) for v in speeds)
         self.lo = torch.tensor(accel_bounds[0], dtype=torch.float32)
         self.hi = torch.tensor(accel_bounds[1], dtype=torch.float32)
         self.kp, self.kd = kp, kd
@@ -53,6 +56,7 @@ class ScriptedScoop:
         self.phase = torch.zeros(batch_size, dtype=torch.long)
         self.target = torch.full((batch_size,), -1, dtype=torch.long) if target is None else target.clone().long()
         self.side = torch.ones(batch_size)
+        self.stall = torch.zeros(batch_size, dtype=torch.long)
         self.anchor = torch.zeros(batch_size, 2)
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
@@ -60,6 +64,7 @@ class ScriptedScoop:
         m = torch.ones(self.B, dtype=torch.bool) if mask is None else mask.reshape(-1).bool()
         self.phase[m] = APPROACH
         self.target[m] = -1
+        self.stall[m] = 0
 
     def _choose(self, balls, mask, spoon, choose, radius=None):
         """Pick the ball nearest the spoon in x among those present (floating ones first)."""
@@ -98,16 +103,26 @@ class ScriptedScoop:
         goal = torch.where(((self.phase == LIFT) | (self.phase == HOLD))[:, None], lift_goal, goal)
         err = (goal - pos).norm(dim=-1)
         reached = (err < self.tol) & (vel.norm(dim=-1) < 0.5)
+        # the dip's x follows a bobbing ball: reaching its depth next to the ball is enough
+        dipped = (self.phase == DIP) & ((goal[:, 1] - pos[:, 1]).abs() < self.tol) & ((goal[:, 0] - pos[:, 0]).abs() < 0.05)
+        reached |= dipped
         slide_done = (self.phase == SLIDE) & ((pos[:, 0] - bxy[:, 0]).abs() < 0.2 * w)
+        # a waypoint the spoon cannot reach (the tank stops it short of the floor, or a ball
+        # is in the way) counts as reached once the spoon has stalled for a few steps
+        stalled = (vel.norm(dim=-1) < 0.05) & (err < 0.1)
+        self.stall = torch.where(stalled, self.stall + 1, torch.zeros_like(self.stall))
+        reached |= self.stall >= 6
         advance = ((self.phase == APPROACH) | (self.phase == DIP) | (self.phase == LIFT)) & reached
         advance |= slide_done
         self.anchor = torch.where((slide_done)[:, None], pos, self.anchor)
         self.phase = torch.where(advance, (self.phase + 1).clamp_max(HOLD), self.phase)
+        self.stall = torch.where(advance, torch.zeros_like(self.stall), self.stall)
         # velocity-limited PD: slow near the ball so the spoon's wake does not push it away
-        vmax = torch.full((B,), 1.5)
-        vmax = torch.where(self.phase == DIP, torch.full((B,), 0.8), vmax)
-        vmax = torch.where(self.phase == SLIDE, torch.full((B,), 0.35), vmax)
-        vmax = torch.where(self.phase == LIFT, torch.full((B,), 0.6), vmax)
+        v_approach, v_dip, v_slide, v_lift = self.speeds
+        vmax = torch.full((B,), v_approach)
+        vmax = torch.where(self.phase == DIP, torch.full((B,), v_dip), vmax)
+        vmax = torch.where(self.phase == SLIDE, torch.full((B,), v_slide), vmax)
+        vmax = torch.where(self.phase == LIFT, torch.full((B,), v_lift), vmax)
         v_des = (self.kp / self.kd) * (goal - pos)
         v_des = v_des * (vmax / v_des.norm(dim=-1).clamp_min(1e-9)).clamp(max=1.0)[:, None]
         acc_xy = self.kd * (v_des - vel)

@@ -63,17 +63,21 @@ def spoon_sdf(points: torch.Tensor, pose: torch.Tensor, shape: torch.Tensor) -> 
     return d - half
 
 
-def balls_in_spoon(ball_xy: torch.Tensor, pose: torch.Tensor, shape: torch.Tensor) -> torch.Tensor:
+def balls_in_spoon(ball_xy: torch.Tensor, pose: torch.Tensor, shape: torch.Tensor,
+                   radius: torch.Tensor | None = None) -> torch.Tensor:
     """(B, N) bool: ball centre lies inside the open bowl, between the walls and above the base.
 
     A geometric test in the spoon's frame: above the base's top face, below
-    the walls' tops, and between the two wall lines at that height. It holds
-    whatever the spoon's angle, so a ball in an upside-down spoon counts only
-    for as long as it stays there.
+    the walls' tops (raised by the ball's ``radius`` when given, so a ball
+    floating on the water the spoon carries, its centre at the brim, still
+    counts), and between the two wall lines at that height. It holds whatever
+    the spoon's angle, so a ball in an upside-down spoon counts only for as
+    long as it stays there.
     """
     local = to_body_frame(ball_xy, pose)
     w, h, s, f, t = (shape[:, i : i + 1] for i in range(5))
     x, y = local[..., 0], local[..., 1]
+    top = h if radius is None else h + radius
     left = -w / 2 + (s - f) * y + t / 2
     right = w / 2 + (s + f) * y - t / 2
-    return (y > t / 2) & (y < h) & (x > left) & (x < right)
+    return (y > t / 2) & (y < top) & (x > left) & (x < right)
