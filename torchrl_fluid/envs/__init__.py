@@ -1,1 +1,20 @@
-"""TorchRL environments on the simulators of :mod:`torchrl_fluid.sim`."""
+"""TorchRL environments on the simulators of :mod:`torchrl_fluid.sim`.
+
+``make_env("Scoop2D" | "TargetedScoop2D", batch_size=B, seed=...)`` builds a
+benchmark; :mod:`.rewards` holds the pure reward functions,
+:mod:`.distribution` the per-episode simulator draw, :mod:`.scripted` the
+hand-designed baseline policy, :mod:`.evaluation` the paper's protocol.
+"""
+from .base import FluidScoopEnv2D
+from .distribution import SimulatorDistribution
+from .evaluation import EvaluationResult, comparison_table, evaluate, record_episode
+from .registry import ENVS, make_env
+from .rewards import SCOOP_REWARD, TARGETED_SCOOP_REWARD, ScoopRewardConfig, scoop_reward, targeted_scoop_reward
+from .scoop import Scoop2D, TargetedScoop2D
+from .scripted import ScriptedScoopPolicy
+
+__all__ = [
+    "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS",
+    "ScoopRewardConfig", "SCOOP_REWARD", "TARGETED_SCOOP_REWARD", "scoop_reward", "targeted_scoop_reward",
+    "ScriptedScoopPolicy", "evaluate", "record_episode", "EvaluationResult", "comparison_table",
+]
