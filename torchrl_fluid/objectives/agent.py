@@ -125,7 +125,7 @@ class MetaSACAgent(nn.Module):
         total.backward()
         self.optimizer.step()
         self.target_updater.step()
-        return {k: float(v) for k, v in losses.items()}
+        return {k: float(v.detach()) for k, v in losses.items()}
 
 
 def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, action_spec) -> MetaSACAgent:
@@ -181,7 +181,8 @@ def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, acti
         ctx_shapes = event_shapes_from_spec(observation_spec, ctx_keys, batch_ndim, "context encoder")
         encoder = ContextEncoder(ctx_shapes, act_shape, cfg.latent_dim, cfg.encoder_cells, cfg.action_key)
 
-    sac = SACLoss(actor, qvalue, value, num_qvalue_nets=2, alpha_init=cfg.alpha_init, loss_function="l2")
+    sac = SACLoss(actor, qvalue, value, num_qvalue_nets=2, alpha_init=cfg.alpha_init, loss_function="l2",
+                  target_entropy=-float(act_dim))
     sac.set_keys(action=cfg.action_key)
     sac.make_value_estimator(gamma=cfg.gamma)
     loss = ContextSACLoss(sac, encoder, cfg.kl_weight, cfg.z_key)
