@@ -20,7 +20,7 @@ def train(env, agent, buffer: TrajectoryReplayBuffer, iterations: int, updates_p
           num_trajectories: int, steps_per_trajectory: int, horizon: int, warmup_iterations: int = 1):
     policy = agent.policy(online=True, sample_z=True)
     for it in range(iterations):
-        buffer.extend(collect(env, policy, horizon))
+        buffer.extend(collect(env, policy, horizon).exclude(*agent.transient_keys))
         if it < warmup_iterations:
             continue
         for _ in range(updates_per_iteration):

@@ -56,7 +56,7 @@ def permuted_tasks(task: torch.Tensor, present: torch.Tensor | None, num: int,
     keys = torch.rand(n, num, nb, generator=generator)
     keys = torch.where(present.unsqueeze(1), keys, 2.0 + slots)
     order = keys.argsort(-1)  # present slots shuffled, then the absent ones in index order
-    src = (~present).long().argsort(-1, stable=True).unsqueeze(1).expand(n, num, nb)  # present slots in index order, then absent
+    src = (~present).long().argsort(dim=-1, stable=True).unsqueeze(1).expand(n, num, nb)  # present slots in index order, then absent
     labels = torch.gather(task.unsqueeze(1).expand(n, num, nb), -1, order)
     cand = torch.empty(n, num, nb, dtype=task.dtype)
     cand.scatter_(-1, src, labels)  # slot src[j] takes the label of slot order[j]
@@ -150,6 +150,9 @@ class TrajectoryReplayBuffer:
         mask_key: validity mask of padded trajectories (created when absent).
         traj_key: where buffer-unique trajectory ids are written (every stored
             trajectory, relabeled or not, gets a fresh one).
+        exclude_keys: entries dropped before storage, e.g. what the policy wrote
+            while acting (``agent.transient_keys``: z, loc, scale) -- the loss
+            recomputes z, a stored one would be stale.
         device: storage device.
 
     The first :meth:`extend` fixes the set of keys and their shapes; a later
@@ -157,7 +160,7 @@ class TrajectoryReplayBuffer:
     """
 
     def __init__(self, capacity: int, max_length: int, context_length: int = 8, her: TrajectoryHER | None = None,
-                 mask_key=MASK_KEY, traj_key=TRAJ_KEY, device=None):
+                 mask_key=MASK_KEY, traj_key=TRAJ_KEY, exclude_keys=(), device=None):
         if capacity < 1 or max_length < 1:
             raise ValueError(f"capacity and max_length must be >= 1; got {capacity}, {max_length}")
         if not 1 <= context_length <= max_length:
@@ -165,6 +168,7 @@ class TrajectoryReplayBuffer:
         self.capacity, self.max_length, self.context_length = int(capacity), int(max_length), int(context_length)
         self.her = her
         self.mask_key, self.traj_key = mask_key, traj_key
+        self.exclude_keys = tuple(exclude_keys)
         self.rb = TensorDictReplayBuffer(storage=LazyTensorStorage(self.capacity, device=device or "cpu"))
         self._schema: dict | None = None
         self._next_id = 0
@@ -211,7 +215,7 @@ class TrajectoryReplayBuffer:
         n, k = td.batch_size
         if k > self.max_length:
             raise ValueError(f"trajectories of length {k} exceed max_length={self.max_length}")
-        td = td.clone()
+        td = td.exclude(*self.exclude_keys).clone() if self.exclude_keys else td.clone()
         mask = td.get(self.mask_key, None)
         if mask is None:
             mask = torch.ones(n, k, dtype=torch.bool, device=td.device)

@@ -110,6 +110,12 @@ class MetaSACAgent(nn.Module):
         self.target_updater = target_updater
         self.optimizer = optimizer
 
+    @property
+    def transient_keys(self) -> tuple:
+        """Entries the acting policy writes besides the action (z and the Gaussian's parameters):
+        pass them as ``TrajectoryReplayBuffer(exclude_keys=...)``."""
+        return (self.config.z_key, "loc", "scale", "_actor_param")
+
     def policy(self, online: bool = True, sample_z: bool = False, reset_on_init: bool = True):
         """The acting policy: the actor itself for plain SAC, else an :class:`AdaptivePolicy`."""
         if self.context_encoder is None:

@@ -1,0 +1,100 @@
+"""SAC v1 with z: the loss terms, where their gradients go, and the factory's checks."""
+import pytest
+import torch
+
+from torchrl_fluid.data import TrajectoryReplayBuffer
+from torchrl_fluid.envs.toy import HiddenGainEnv, MultiGoalEnv
+from torchrl_fluid.objectives import ContextSACLoss, MetaSACConfig, make_meta_sac
+
+SMALL = dict(obs_keys=["observation"], latent_dim=5, context_length=3, actor_cells=[16, 16],
+             critic_cells=[16, 16], encoder_cells=[16, 16])
+
+
+def _agent_and_batch(use_context=True):
+    torch.manual_seed(0)
+    env = HiddenGainEnv(batch_size=8, horizon=6)
+    agent = make_meta_sac({**SMALL, "use_context": use_context}, env.observation_spec, env.action_spec)
+    buf = TrajectoryReplayBuffer(50, 6, context_length=3, exclude_keys=agent.transient_keys)
+    with torch.no_grad():
+        buf.extend(env.rollout(6, agent.policy(), break_when_any_done=False))
+    return agent, buf.sample(8, 4)
+
+
+def test_loss_terms_and_shapes():
+    agent, batch = _agent_and_batch()
+    losses = agent.loss_module(batch)
+    for k in ("loss_actor", "loss_qvalue", "loss_value", "loss_alpha", "loss_kl"):
+        assert losses[k].shape == () and torch.isfinite(losses[k])
+    assert losses["kl"] > 0  # an untrained encoder is not exactly the prior
+    assert float(losses["loss_kl"]) == pytest.approx(agent.config.kl_weight * float(losses["kl"]), rel=1e-5)
+
+
+def test_encoder_gradient_comes_from_critic_and_kl_only():
+    agent, batch = _agent_and_batch()
+    losses = agent.loss_module(batch)
+    enc_params = list(agent.context_encoder.parameters())
+
+    def grad_norm(term):
+        grads = torch.autograd.grad(losses[term], enc_params, retain_graph=True, allow_unused=True)
+        return sum(0.0 if g is None else float(g.abs().sum()) for g in grads)
+
+    assert grad_norm("loss_qvalue") > 0
+    assert grad_norm("loss_kl") > 0
+    assert grad_norm("loss_actor") == 0.0
+    assert grad_norm("loss_value") == 0.0
+    assert grad_norm("loss_alpha") == 0.0
+    # and the actor itself does learn from its loss
+    actor_grads = torch.autograd.grad(losses["loss_actor"], list(agent.actor.parameters()), retain_graph=True,
+                                      allow_unused=True)
+    assert any(g is not None and g.abs().sum() > 0 for g in actor_grads)
+
+
+def test_update_changes_every_network_and_the_targets():
+    agent, batch = _agent_and_batch()
+    before = {n: p.detach().clone() for n, p in agent.loss_module.named_parameters()}
+    target_before = agent.loss_module.sac_loss.target_value_network_params.clone()
+    out = agent.update(batch)
+    assert set(out) >= {"loss_actor", "loss_qvalue", "loss_value", "loss_kl"}
+    changed = {n for n, p in agent.loss_module.named_parameters() if not torch.equal(p, before[n])}
+    assert any(n.startswith("context_encoder") for n in changed)
+    assert any("actor_network" in n for n in changed) and any("qvalue_network" in n for n in changed)
+    target_after = agent.loss_module.sac_loss.target_value_network_params
+    assert any(not torch.equal(a, b) for a, b in zip(target_before.values(True, True), target_after.values(True, True)))
+
+
+def test_plain_sac_has_no_z_and_no_kl():
+    agent, batch = _agent_and_batch(use_context=False)
+    assert agent.context_encoder is None and "z" not in agent.actor.in_keys
+    losses = agent.loss_module(batch)
+    assert float(losses["loss_kl"]) == 0.0
+    agent.update(batch)
+
+
+def test_networks_follow_table5():
+    env = HiddenGainEnv(batch_size=2)
+    agent = make_meta_sac({"obs_keys": ["observation"]}, env.observation_spec, env.action_spec)
+    for net in (agent.actor.module[0].module[0].module, agent.qvalue.module, agent.value.module):
+        widths = [m.out_features for m in net.net if isinstance(m, torch.nn.Linear)]
+        assert widths[:-1] == [300, 300, 300]
+    enc = [m.out_features for m in agent.context_encoder.mlp.net if isinstance(m, torch.nn.Linear)]
+    assert enc == [200, 200, 200, 2 * 20]
+    assert isinstance(agent.loss_module, ContextSACLoss) and agent.loss_module.sac_loss._version == 1
+
+
+def test_config_errors_name_the_problem():
+    env = MultiGoalEnv(batch_size=2)
+    with pytest.raises(ValueError, match="'velocity_features' is not in the spec"):
+        make_meta_sac(MetaSACConfig(), env.observation_spec, env.action_spec)
+    with pytest.raises(ValueError, match="unknown MetaSACConfig keys \\['hidden'\\]"):
+        MetaSACConfig.from_dict({"hidden": 3})
+    cfg = MetaSACConfig.from_dict({"obs_keys": ["spoon", "balls", "task"], "latent_dim": 3})
+    agent = make_meta_sac(cfg, env.observation_spec, env.action_spec)
+    assert agent.context_encoder.latent_dim == 3
+
+
+def test_misshaped_observation_is_named_not_broadcast():
+    env = MultiGoalEnv(batch_size=2, num_balls=4)
+    agent = make_meta_sac({"obs_keys": ["spoon", "balls"], "use_context": False}, env.observation_spec, env.action_spec)
+    other = MultiGoalEnv(batch_size=2, num_balls=3)  # a different env: 3 balls
+    with pytest.raises(ValueError, match="'balls' must end with shape \\(4, 2\\)"):
+        agent.actor(other.reset())
