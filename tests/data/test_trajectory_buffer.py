@@ -1,12 +1,10 @@
 """Trajectory storage, context sampling and the paper's trajectory-level HER (Algorithm 1)."""
 import pytest
 import torch
-from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
 
 from torchrl_fluid.data import TrajectoryHER, TrajectoryReplayBuffer, permuted_tasks
 from torchrl_fluid.envs.toy import HiddenGainEnv, MultiGoalEnv
-from torchrl.envs import TransformedEnv
-
 from torchrl_fluid.transforms import TaskReorder
 
 

@@ -1,12 +1,16 @@
 """Product of Gaussians (equation 5), the KL of equation 7, and the parameter encoder's interface."""
-import math
 
 import pytest
 import torch
 from tensordict import TensorDict
 from torch.distributions import Independent, Normal, kl_divergence
 
-from torchrl_fluid.modules import ContextEncoder, GaussianProduct, kl_to_standard_normal, product_of_gaussians
+from torchrl_fluid.modules import (
+    ContextEncoder,
+    GaussianProduct,
+    kl_to_standard_normal,
+    product_of_gaussians,
+)
 
 
 def test_product_of_two_gaussians_matches_closed_form():

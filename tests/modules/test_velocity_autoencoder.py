@@ -4,8 +4,17 @@ import os
 import pytest
 import torch
 
-from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, load_autoencoder, save_autoencoder
-from torchrl_fluid.modules.pretrain import env_velocity_fields, pretrain_autoencoder, simulator_velocity_fields
+from torchrl_fluid.modules import (
+    VelocityAEConfig,
+    VelocityAutoencoder,
+    load_autoencoder,
+    save_autoencoder,
+)
+from torchrl_fluid.modules.pretrain import (
+    env_velocity_fields,
+    pretrain_autoencoder,
+    simulator_velocity_fields,
+)
 
 
 def _convs(module, cls):

@@ -98,3 +98,22 @@ def test_misshaped_observation_is_named_not_broadcast():
     other = MultiGoalEnv(batch_size=2, num_balls=3)  # a different env: 3 balls
     with pytest.raises(ValueError, match="'balls' must end with shape \\(4, 2\\)"):
         agent.actor(other.reset())
+
+
+def test_factory_accepts_an_omegaconf_config():
+    omegaconf = pytest.importorskip("omegaconf")
+    cfg = omegaconf.OmegaConf.create({"obs_keys": ["observation"], "latent_dim": 2, "context_length": 2,
+                                      "actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]})
+    env = HiddenGainEnv(batch_size=2)
+    agent = make_meta_sac(cfg, env.observation_spec, env.action_spec)
+    assert agent.config.obs_keys == ("observation",) and agent.context_encoder.latent_dim == 2
+
+
+def test_context_loss_requires_sac_v1():
+    from torchrl.objectives import SACLoss
+
+    env = HiddenGainEnv(batch_size=2)
+    agent = make_meta_sac({**SMALL, "use_context": False}, env.observation_spec, env.action_spec)
+    v2 = SACLoss(agent.actor, agent.qvalue, target_entropy=-1.0)
+    with pytest.raises(ValueError, match="SAC v1"):
+        ContextSACLoss(v2)

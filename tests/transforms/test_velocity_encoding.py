@@ -6,7 +6,11 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
+from torchrl_fluid.modules import (
+    VelocityAEConfig,
+    VelocityAutoencoder,
+    save_autoencoder,
+)
 from torchrl_fluid.transforms import VelocityEncoding
 
 

@@ -8,7 +8,12 @@ from .context_encoder import (
     product_of_gaussians,
 )
 from .mlp import KeyedMLP, make_mlp
-from .velocity_autoencoder import VelocityAEConfig, VelocityAutoencoder, load_autoencoder, save_autoencoder
+from .velocity_autoencoder import (
+    VelocityAEConfig,
+    VelocityAutoencoder,
+    load_autoencoder,
+    save_autoencoder,
+)
 
 __all__ = [
     "AdaptivePolicy", "ContextEncoder", "GaussianProduct", "KeyedMLP", "kl_to_standard_normal",
