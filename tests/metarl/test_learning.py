@@ -3,9 +3,9 @@
 1. Hidden-parameter env: the sign of the dynamics' gain is drawn per episode and never observed.
    A memoryless policy on x alone can at best stay put (return about -7.5 over 10 steps); with z
    inferred from a few (s, a, s') tuples the agent drives x to 0 (about -1.5). Same budget for both.
-2. Sparse multi-goal env: the reward only comes when the agent sits on the good ball. Random
-   exploration rarely finds it, but often touches another ball: trajectory HER relabels those into
-   successes, the plain buffer has (almost) nothing to learn from.
+2. Sparse multi-goal env (6 balls, 1 good): the reward only comes while the agent sits on the good
+   ball. Random exploration rarely finds it, but often touches another ball: trajectory HER relabels
+   those trajectories into successes, the plain buffer sees 6 times fewer.
 """
 import pytest
 import torch
@@ -66,7 +66,7 @@ def test_context_encoder_beats_plain_sac_on_hidden_dynamics():
 
 
 def _goal_env(seed, batch_size=16, horizon=20):
-    return TransformedEnv(MultiGoalEnv(batch_size=batch_size, num_balls=3, horizon=horizon, catch_radius=0.2,
+    return TransformedEnv(MultiGoalEnv(batch_size=batch_size, num_balls=6, horizon=horizon, catch_radius=0.2,
                                        seed=seed), TaskReorder())
 
 
@@ -76,9 +76,9 @@ def test_trajectory_her_learns_the_sparse_multi_goal_task_where_plain_replay_doe
     for use_her in (True, False):
         torch.manual_seed(0)
         env = _goal_env(0, horizon=horizon)
-        agent = make_meta_sac(dict(obs_keys=["spoon", "balls", "task"], use_context=False, gamma=0.9, **NETS),
-                              env.observation_spec, env.action_spec)
-        her = TrajectoryHER(env.base_env.reward_fn, num_relabels=3, generator=torch.Generator().manual_seed(0))
+        agent = make_meta_sac(dict(obs_keys=["spoon", "balls", "task"], use_context=False, gamma=0.9, alpha_init=0.2,
+                                   **NETS), env.observation_spec, env.action_spec)
+        her = TrajectoryHER(env.base_env.reward_fn, num_relabels=6, generator=torch.Generator().manual_seed(0))
         buffer = TrajectoryReplayBuffer(2000, horizon, context_length=1, her=her if use_her else None,
                                         exclude_keys=agent.transient_keys)
         train(env, agent, buffer, iterations=30, updates_per_iteration=20, num_trajectories=128,
@@ -87,6 +87,8 @@ def test_trajectory_her_learns_the_sparse_multi_goal_task_where_plain_replay_doe
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             ret = test_env.rollout(horizon, agent.actor, break_when_any_done=False)["next", "reward"].sum(1)
         results[use_her] = (float(ret.mean()), float((ret > 0).float().mean()), buffer.num_relabeled)
+    # measured (seeds 0, 1, 2): HER return 16.6, 16.5, 16.7 (success 1.0 each);
+    # plain 2.2, 1.2, 1.0 (success 0.47, 0.28, 0.27)
     assert results[True][2] > 0 and results[False][2] == 0
-    assert results[True][0] > 2.0 and results[True][1] > 0.4, results
-    assert results[True][0] > 4 * results[False][0] + 1.0, results
+    assert results[True][0] > 12.0 and results[True][1] > 0.9, results
+    assert results[False][1] < 0.7 and results[True][0] > 2 * results[False][0] + 5.0, results

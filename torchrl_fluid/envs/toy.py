@@ -192,8 +192,14 @@ class MultiGoalEnv(_ToyEnvBase):
         out = torch.zeros(n_rows, self.num_balls, 2)
         gap = 2.0 * self.catch_radius
         for r in range(n_rows):
-            placed = []
+            placed, tries = [], 0
             while len(placed) < self.num_balls:
+                tries += 1
+                if tries > 20000:
+                    raise ValueError(f"cannot place {self.num_balls} balls {gap:.2f} apart in the square: "
+                                     "use fewer balls or a smaller catch_radius")
+                if tries % 2000 == 0:
+                    placed = []  # jammed: start this layout again
                 c = (torch.rand(2, generator=self.rng) * 2.0 - 1.0) * 0.9
                 if c.norm() < gap or any((c - q).norm() < gap for q in placed):
                     continue
