@@ -148,3 +148,19 @@ def test_her_rejects_a_task_that_changes_within_a_trajectory():
     buf = TrajectoryReplayBuffer(10, 12, her=TrajectoryHER(env.reward_fn))
     with pytest.raises(ValueError, match="constant along each trajectory"):
         buf.extend(traj)
+
+
+def test_accepts_a_collector_batch_of_padded_trajectories():
+    from torchrl.collectors import Collector
+
+    env = HiddenGainEnv(batch_size=4, horizon=6, seed=0)
+    collector = Collector(env, None, frames_per_batch=24, total_frames=24, trajs_per_batch=4, traj_format="padded")
+    try:
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    assert batch.batch_size == (4, 6) and ("collector", "mask") in batch.keys(True, True)
+    buf = TrajectoryReplayBuffer(20, 8, context_length=3)
+    assert buf.extend(batch) == {"inserted": 4, "relabeled": 0}
+    out = buf.sample(4, 5)
+    assert out["context_mask"].all() and out["transitions", "collector", "mask"].all()  # padding never sampled

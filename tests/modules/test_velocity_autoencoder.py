@@ -95,5 +95,6 @@ def test_pretrained_autoencoder_beats_the_zero_baseline_on_simulator_fields():
     model, hist = pretrain_autoencoder(fields, VelocityAEConfig.table3((16, 16)), epochs=12, batch_size=8, lr=1e-3,
                                        generator=g)
     # held-out fields: the reconstruction error is well below predicting zero velocity
+    print(f"val MSE {hist['val_loss']:.4f} vs zero-field baseline {hist['val_zero_baseline']:.4f}")
     assert hist["val_loss"] < 0.75 * hist["val_zero_baseline"]
     assert hist["train_loss"][-1] < hist["train_loss"][0]
