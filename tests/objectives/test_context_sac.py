@@ -26,7 +26,7 @@ def test_loss_terms_and_shapes():
     for k in ("loss_actor", "loss_qvalue", "loss_value", "loss_alpha", "loss_kl"):
         assert losses[k].shape == () and torch.isfinite(losses[k])
     assert losses["kl"] > 0  # an untrained encoder is not exactly the prior
-    assert float(losses["loss_kl"]) == pytest.approx(agent.config.kl_weight * float(losses["kl"]), rel=1e-5)
+    assert float(losses["loss_kl"].detach()) == pytest.approx(agent.config.kl_weight * float(losses["kl"]), rel=1e-5)
 
 
 def test_encoder_gradient_comes_from_critic_and_kl_only():
