@@ -112,7 +112,18 @@ def test_partial_reset_changes_only_flagged_scenes():
         assert torch.equal(nxt[key][keep], reference[key][keep]), key
 
 
+_ROLLOUTS = {}
+
+
 def scripted_rollout(env, steps, seed):
+    """A scripted rollout, shared between tests (cached per env and arguments)."""
+    key = (id(env), steps, seed)
+    if key not in _ROLLOUTS:
+        _ROLLOUTS[key] = _scripted_rollout(env, steps, seed)
+    return _ROLLOUTS[key]
+
+
+def _scripted_rollout(env, steps, seed):
     env.set_seed(seed)
     policy = ScriptedScoopPolicy.from_env(env)
     td = env.reset()
@@ -241,3 +252,39 @@ def test_diverged_scene_ends_its_episode_with_a_logged_reason(caplog):
     fresh = env.reset(out.clone().set("_reset", out["done"].clone()))
     nxt = env.step(fresh.set("action", torch.zeros(4, 3)))["next"]
     assert not bool(nxt["diverged"].any())
+
+
+def test_task_reorder_and_trajectory_her_on_targeted_scoop():
+    from torchrl.envs import TransformedEnv
+
+    from torchrl_fluid.data import TrajectoryHER
+    from torchrl_fluid.transforms import TaskReorder
+
+    env = small_env("TargetedScoop2D")
+    # the task representation as an env transform: good balls first, specs intact
+    tenv = TransformedEnv(env, TaskReorder())
+    td = tenv.reset()
+    assert torch.equal(td["task"][:, :2], torch.ones(4, 2)) and torch.equal(td["task"][:, 2:], torch.zeros(4, 4))
+    check_env_specs(tenv, seed=0, break_when_any_done="both")
+    # trajectory HER with the env's own reward function: relabeled rewards are the env's rewards
+    roll = scripted_rollout(env, 90, seed=3)
+    trajs = roll.transpose(0, 1).contiguous()  # (scenes, steps)
+    # give each trajectory a task under which what it scooped is bad: HER should find better ones.
+    # Its rewards are the env's under that task (the pure-reward test proves reward_fn == env reward).
+    ever_in = trajs["next", "in_spoon"].any(1)  # (scenes, N)
+    assert ever_in.any(), "the scripted rollout should scoop something"
+    bad_first = torch.argsort(ever_in.float(), dim=-1, stable=True)[:, :2]  # two balls never scooped
+    task = torch.zeros(4, 6).scatter_(1, bad_first, 1.0)
+    task_t = task[:, None].expand(4, trajs.shape[1], 6).clone()
+    trajs.set("task", task_t)
+    trajs.set(("next", "task"), task_t.clone())
+    trajs.set(("next", "reward"), env.reward_fn(trajs["next"], task_t))
+    her = TrajectoryHER(env.reward_fn, num_relabels=6, ball_keys=(), generator=torch.Generator().manual_seed(0))
+    new = her.relabel(trajs, torch.ones(trajs.shape, dtype=torch.bool))
+    assert new.shape[0] > 0, "some scene scooped a ball, so some other task must pay more"
+    old_return = trajs["next", "reward"].sum((1, 2))
+    for k in range(new.shape[0]):
+        g = new["task"][k, 0]
+        assert torch.equal(new["next", "reward"][k], env.reward_fn(new["next"][k], g.expand(trajs.shape[1], -1)))
+        # the same trajectory under g pays more than under the task it was collected with
+        assert float(new["next", "reward"][k].sum()) > float(old_return.max())
