@@ -24,6 +24,10 @@ VALID_RANGES: dict[str, tuple[float, float]] = {
     "spoon_shear": (-1.0, 1.0),  # both walls lean the same way: a parallelogram
     "spoon_flare": (-0.5, 1.0),  # walls lean apart (>0, a bowl) or together (<0)
     "spoon_thickness": (0.005, 0.06),
+    # optional, used by the SPH solver (None elsewhere): kinematic viscosity (domain units^2/s)
+    # and vorticity-confinement strength (domain units/s)
+    "viscosity": (0.0, 0.05),
+    "vorticity": (0.0, 1.0),
 }
 
 # The ranges the paper trains on (Table 6), used by the default sampler.
@@ -68,6 +72,10 @@ class SceneParams2D:
             draws a non-overlapping layout at the water surface.
         spoon_pose: optional (n, 3) initial (x, y, angle); ``None`` puts the
             spoon above the water at the tank's centre.
+        viscosity: optional (n,) kinematic viscosity of the water; ``None``
+            keeps the simulator's default (the SPH solver reads it, MPM ignores it).
+        vorticity: optional (n,) vorticity-confinement strength; ``None``
+            keeps the simulator's default (SPH only).
     """
 
     gravity: torch.Tensor
@@ -78,6 +86,8 @@ class SceneParams2D:
     spoon_shape: torch.Tensor
     ball_position: torch.Tensor | None = None
     spoon_pose: torch.Tensor | None = None
+    viscosity: torch.Tensor | None = None
+    vorticity: torch.Tensor | None = None
 
     @property
     def n(self) -> int:
@@ -148,6 +158,9 @@ class SceneParams2D:
         for col, key in enumerate(SPOON_SHAPE_KEYS):
             if key in ranges:
                 p.spoon_shape[:, col] = draw(key, (n,))
+        for key in ("viscosity", "vorticity"):
+            if key in ranges:
+                setattr(p, key, draw(key, (n,)))
         return p
 
     def index(self, idx) -> "SceneParams2D":
@@ -182,6 +195,7 @@ class SceneParams2D:
             "gravity": (n,), "stiffness": (n,), "num_balls": (n,),
             "density_ratio": (n, max_balls), "ball_radius": (n, max_balls), "spoon_shape": (n, 5),
             "ball_position": (n, max_balls, 2), "spoon_pose": (n, 3),
+            "viscosity": (n,), "vorticity": (n,),
         }
         for key, shape in expected.items():
             v = out[key]
@@ -195,12 +209,16 @@ class SceneParams2D:
         if ((nb < 0) | (nb > max_balls)).any():
             raise ValueError(f"num_balls must lie in [0, {max_balls}] (the simulator's max_balls); got {nb.tolist()}")
         out["num_balls"] = nb
-        for key in ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape", "ball_position", "spoon_pose"):
+        for key in ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape", "ball_position", "spoon_pose",
+                    "viscosity", "vorticity"):
             if out[key] is not None:
                 out[key] = out[key].float()
         present = torch.arange(max_balls)[None, :] < nb[:, None]
         check_range("gravity", out["gravity"], *VALID_RANGES["gravity"])
         check_range("stiffness", out["stiffness"], *VALID_RANGES["stiffness"])
+        for key in ("viscosity", "vorticity"):
+            if out[key] is not None:
+                check_range(key, out[key], *VALID_RANGES[key])
         check_range("density_ratio", out["density_ratio"], *VALID_RANGES["density_ratio"], mask=present)
         lo_r, hi_r = VALID_RANGES["ball_radius"]
         check_range("ball_radius", out["ball_radius"], max(lo_r, min_radius), hi_r, mask=present)

@@ -1,0 +1,1179 @@
+"""Batched 2D weakly compressible SPH water (Becker & Teschner 2007) with coupled balls and the spoon.
+
+A drop-in for :class:`~torchrl_fluid.sim.mpm2d.MPMSimulator2D`: the same scenes
+(unit-square tank, up to ``max_balls`` rigid discs, the kinematic spoon driven
+by acceleration commands), the same :class:`SceneParams2D`, the same
+:class:`SimState2D` out and the same batched interface, so every 2D benchmark
+can run on either solver. The paper uses it for zero-shot transfer to a
+simulator never seen in training.
+
+Method, per substep (``dt`` from the CFL condition, fixed per simulator):
+
+1. boundary particles follow their bodies; every particle (water and boundary)
+   is counting-sorted into a uniform grid of cells one kernel support wide,
+   serially per scene (integer work only, reproducible);
+2. density by summation over the 3x3 neighbouring cells, with the boundary
+   particles' volumes ``psi`` (Akinci et al. 2012, :mod:`.sph_boundary`); Tait
+   pressure ``p = K/7 ((rho/rho0)^7 - 1)``, clamped at 0 (no tension at the
+   free surface), where ``K`` is the scene's ``stiffness``: the same bulk
+   modulus, so the same sound speed ``c = sqrt(K / rho0)`` and compressibility,
+   as MPM's ``p = K (1 - J)``;
+3. forces: symmetric pressure gradient, laminar viscosity (Monaghan 2005,
+   kinematic viscosity ``nu`` plus an artificial floor ``alpha h c / 8``),
+   vorticity confinement (``f = eps N x omega``), gravity; a boundary
+   particle gets the exact opposite of the pressure and viscous force it
+   exerts (pressure mirrored: the wall is treated as water at the particle's
+   own pressure), so the water's force and torque on each body is a sum over
+   its boundary particles;
+4. balls integrate the water's force and torque, then rigid contacts (walls,
+   balls, spoon) as impulses with Coulomb friction; the spoon follows its
+   command within Table 9's bounds and stops 3 cells short of every face;
+5. water moves (symplectic Euler); a particle that ended inside a body is
+   projected to its surface (a safeguard for fast impacts), and kept in the tank.
+
+Every heavy loop is a gather (each particle writes only itself), so kernels run
+parallel over (scene, particle) without float atomics on any backend; the cell
+sort and the bodies run one thread per scene.
+"""
+
+
+import math
+from dataclasses import dataclass, asdict
+
+import taichi as ti
+import torch
+
+from .params import SceneParams2D, VALID_RANGES
+from .runtime import ensure_taichi
+from .spoon import balls_in_spoon
+from .state import SimState2D, SimulationDiverged
+from . import layout as _layout
+from . import sph_boundary as _bnd
+from .sph_kernels import cubic_dw, cubic_w
+from .mpm2d import TABLE9_ACCELERATION_BOUNDS, TABLE9_POSITION_BOUNDS, TABLE9_VELOCITY_BOUNDS
+
+RESOLUTION_RANGE = (32, 1024)
+MAX_NEIGHBOURS = 48  # per water particle; ~13 at rest, ~26 at twice the rest density (divergence)
+_SCENE_STRIDE = 512  # loop iterations per scene in per-scene loops (spreads scenes over CPU threads)
+EOS_EXPONENT = 7.0
+
+# The paper's ranges for its SPH test scenes (Table 6).
+PAPER_SPH_RANGES = {"gravity": (30.0, 50.0), "density_ratio": (0.5, 1.0)}
+
+SPH_DIVERGENCE_REASONS = {
+    1: "non-finite particle state",
+    2: "particle speed above h/dt (a particle moved more than a smoothing length in one substep)",
+    3: "density above twice the rest density (extreme compression)",
+    4: "non-finite or runaway ball velocity",
+}
+
+
+@dataclass
+class SPH2DConfig:
+    """What fixes a 2D SPH simulator's fields and kernels (all else is per-scene, see SceneParams2D).
+
+    Attributes:
+        resolution: cells per side of the unit tank, as for MPM: the particle
+            spacing is ``1 / (2 resolution)`` (the same lattice, so the same
+            particle count, as MPM at this resolution), the smoothing length
+            one spacing, and the neighbour grid and ``grid_velocity`` have
+            ``resolution`` cells per side. 216 gives the paper's ~54K particles.
+        batch_size, max_balls, water_depth, control_dt: as for MPM.
+        particles_per_cell: fixed at 2 (the kernel support is one cell).
+        cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(max_stiffness)``.
+        max_stiffness, max_gravity, max_viscosity: the largest values a scene
+            may use; the substep count is sized for them.
+        viscosity, vorticity: defaults for scenes whose SceneParams2D leave
+            ``viscosity`` / ``vorticity`` at None.
+        artificial_viscosity: alpha of the viscosity floor ``alpha h c / 8``
+            added to every scene's viscosity (keeps WCSPH stable at nu = 0).
+        boundary_layers: boundary-particle layers per surface.
+        spoon_*_bounds, restitution, friction, arch, on_divergence,
+        boundary_cells: as for MPM (``boundary_cells`` places the tank's faces
+            where MPM has them, see :func:`layout.tank_walls`).
+    """
+
+    resolution: int = 128
+    batch_size: int = 1
+    max_balls: int = 6
+    water_depth: float = 0.3
+    particles_per_cell: int = 2
+    control_dt: float = 0.012
+    cfl: float = 0.4
+    max_stiffness: float = 1000.0
+    max_gravity: float = 100.0
+    max_viscosity: float = 0.02
+    viscosity: float = 0.004
+    vorticity: float = 0.0
+    artificial_viscosity: float = 0.05
+    boundary_layers: int = 2
+    spoon_position_bounds: tuple = TABLE9_POSITION_BOUNDS
+    spoon_velocity_bounds: tuple = TABLE9_VELOCITY_BOUNDS
+    spoon_acceleration_bounds: tuple = TABLE9_ACCELERATION_BOUNDS
+    restitution: float = 0.1
+    friction: float = 0.5
+    arch: str = "cpu"
+    on_divergence: str = "raise"
+    boundary_cells: int = 3
+
+    def validate(self) -> "SPH2DConfig":
+        def need(cond, msg):
+            if not cond:
+                raise ValueError(msg)
+
+        lo, hi = RESOLUTION_RANGE
+        need(isinstance(self.resolution, int) and lo <= self.resolution <= hi,
+             f"resolution must be an int in [{lo}, {hi}] (216 gives ~54K particles); got {self.resolution!r}")
+        need(isinstance(self.batch_size, int) and self.batch_size >= 1, f"batch_size must be an int >= 1; got {self.batch_size!r}")
+        need(isinstance(self.max_balls, int) and 0 <= self.max_balls <= 32, f"max_balls must be an int in [0, 32]; got {self.max_balls!r}")
+        need(0.0 <= self.water_depth <= 0.8, f"water_depth must lie in [0, 0.8] (0 is an empty tank); got {self.water_depth}")
+        need(self.particles_per_cell == 2, f"particles_per_cell must be 2 for SPH (kernel support = one cell); got {self.particles_per_cell!r}")
+        need(0.0 < self.control_dt <= 0.1, f"control_dt must lie in (0, 0.1] seconds; got {self.control_dt}")
+        need(0.05 <= self.cfl <= 0.8, f"cfl must lie in [0.05, 0.8]; got {self.cfl}")
+        s_lo, s_hi = VALID_RANGES["stiffness"]
+        need(s_lo <= self.max_stiffness <= s_hi, f"max_stiffness must lie in [{s_lo}, {s_hi}]; got {self.max_stiffness}")
+        g_lo, g_hi = VALID_RANGES["gravity"]
+        need(0.0 < self.max_gravity <= g_hi, f"max_gravity must lie in (0, {g_hi}]; got {self.max_gravity}")
+        v_lo, v_hi = VALID_RANGES["viscosity"]
+        need(v_lo <= self.max_viscosity <= v_hi, f"max_viscosity must lie in [{v_lo}, {v_hi}]; got {self.max_viscosity}")
+        need(v_lo <= self.viscosity <= self.max_viscosity, f"viscosity must lie in [0, max_viscosity={self.max_viscosity}]; got {self.viscosity}")
+        o_lo, o_hi = VALID_RANGES["vorticity"]
+        need(o_lo <= self.vorticity <= o_hi, f"vorticity must lie in [{o_lo}, {o_hi}]; got {self.vorticity}")
+        need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
+        need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
+             f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
+        for name in ("spoon_position_bounds", "spoon_velocity_bounds", "spoon_acceleration_bounds"):
+            b = getattr(self, name)
+            ok = len(b) == 2 and all(len(x) == 3 for x in b) and all(l <= h for l, h in zip(*b))
+            need(ok, f"{name} must be ((lo_x, lo_y, lo_angle), (hi_x, hi_y, hi_angle)) with lo <= hi; got {b!r}")
+        need(0.0 <= self.restitution <= 1.0, f"restitution must lie in [0, 1]; got {self.restitution}")
+        need(0.0 <= self.friction <= 2.0, f"friction must lie in [0, 2]; got {self.friction}")
+        need(self.on_divergence in ("raise", "flag"), f"on_divergence must be 'raise' or 'flag'; got {self.on_divergence!r}")
+        need(isinstance(self.boundary_cells, int) and 2 <= self.boundary_cells <= 8,
+             f"boundary_cells must be an int in [2, 8]; got {self.boundary_cells!r}")
+        return self
+
+    @property
+    def dx(self) -> float:
+        return 1.0 / self.resolution
+
+    @property
+    def spacing(self) -> float:
+        """Particle spacing = smoothing length h."""
+        return 1.0 / (self.resolution * self.particles_per_cell)
+
+    @property
+    def reference_speed(self) -> float:
+        """Largest material speed the time step allows for: the spoon's bound plus free-fall headroom."""
+        vmax = max(abs(v) for v in self.spoon_velocity_bounds[0][:2] + self.spoon_velocity_bounds[1][:2])
+        return vmax + 2.0
+
+    def effective_viscosity(self, viscosity: float, stiffness: float) -> float:
+        """nu + alpha h c / 8: the kinematic viscosity the kernels apply."""
+        return viscosity + self.artificial_viscosity * self.spacing * math.sqrt(stiffness) / 8.0
+
+    @property
+    def num_substeps(self) -> int:
+        """Substeps per control step: CFL (sound), force (gravity) and viscous limits at the config's maxima."""
+        h = self.spacing
+        c = math.sqrt(self.max_stiffness)
+        dt_sound = self.cfl * h / (c + self.reference_speed)
+        dt_force = 0.25 * math.sqrt(h / self.max_gravity)
+        dt_visc = 0.125 * h * h / max(self.effective_viscosity(self.max_viscosity, self.max_stiffness), 1e-12)
+        return max(1, math.ceil(self.control_dt / min(dt_sound, dt_force, dt_visc) - 1e-9))
+
+    @property
+    def substep_dt(self) -> float:
+        return self.control_dt / self.num_substeps
+
+
+@ti.func
+def _cross(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@ti.func
+def _perp(a):
+    return ti.Vector([-a[1], a[0]])
+
+
+@ti.func
+def _segment_closest(p, a, b):
+    ab = b - a
+    t = ti.math.clamp((p - a).dot(ab) / ti.max(ab.dot(ab), 1e-12), 0.0, 1.0)
+    return a + t * ab
+
+
+@ti.func
+def _is_finite(x):
+    return (x == x) and (ti.abs(x) < 1e30)
+
+
+@ti.func
+def _rotate(v, c, s):
+    return ti.Vector([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+@ti.data_oriented
+class SPHSimulator2D:
+    """B scenes of 2D WCSPH water, balls and a spoon, stepped together.
+
+    Typical use::
+
+        sim = SPHSimulator2D(SPH2DConfig(resolution=96, batch_size=8))
+        sim.reset(SceneParams2D.sample(8, ranges=PAPER_SPH_RANGES))
+        for _ in range(150):
+            sim.step(torch.zeros(8, 3))          # spoon accelerations (x, y, angle)
+        state = sim.state()                       # torch tensors, see SimState2D
+
+    Args:
+        config: an :class:`SPH2DConfig` (or keyword overrides of it).
+    """
+
+    def __init__(self, config: SPH2DConfig | None = None, **overrides):
+        cfg = config if config is not None else SPH2DConfig()
+        if overrides:
+            cfg = SPH2DConfig(**{**asdict(cfg), **overrides})
+        self.cfg = cfg.validate()
+        self.runtime = ensure_taichi(cfg.arch)
+        n = cfg.resolution
+        self.B, self.N, self.n = cfg.batch_size, cfg.max_balls, n
+        self.dx = 1.0 / n
+        self.h = cfg.spacing
+        self.support = 2.0 * self.h
+        self.rho0 = 1.0
+        self.wall_lo, self.wall_hi = _layout.tank_walls(cfg)
+        self.p_mass = _bnd.particle_mass(self.h, self.rho0)
+        self.P = _layout.max_particles(cfg)
+        self.n_substeps = cfg.num_substeps
+        self.dt = cfg.substep_dt
+        self.speed_limit = self.h / self.dt
+        # resolution limits: a ball keeps two rings, a spoon wall one layer each side
+        self.min_thickness = 2.0 * self.h
+        self.min_radius = 2.0 * self.h
+        self._nb = max(self.N, 1)
+        L = cfg.boundary_layers
+        self.gamma = _bnd.wall_calibration(self.h, L, self.rho0)
+        walls = _bnd.wall_points(self.wall_lo, self.wall_hi, self.h, L)
+        self.NW = int(walls.shape[0])
+        self.NBL = _bnd.ball_capacity(self.h, L)
+        self.NS = _bnd.spoon_capacity(self.h, L)
+        self.BALL0 = self.P + self.NW
+        self.SP0 = self.BALL0 + self._nb * self.NBL
+        self.T = self.SP0 + self.NS
+        self.nc = n  # neighbour cells per side (one support wide)
+        self._vel_lo = [float(v) for v in cfg.spoon_velocity_bounds[0]]
+        self._vel_hi = [float(v) for v in cfg.spoon_velocity_bounds[1]]
+        self._pos_lo = [float(v) for v in cfg.spoon_position_bounds[0]]
+        self._pos_hi = [float(v) for v in cfg.spoon_position_bounds[1]]
+        self._alloc()
+        self._k_init_walls(walls.contiguous(), _bnd.psi_of(walls, self.h, self.rho0, self.gamma).contiguous())
+        self._ball_cache: dict[float, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._params: SceneParams2D | None = None
+        self._has_reset = False
+
+    # ------------------------------------------------------------------ fields
+    def _alloc(self):
+        B, P, T, Nb, nc = self.B, self.P, self.T, self._nb, self.nc
+        f32 = ti.f32
+        self.pos = ti.Vector.field(2, f32, shape=(B, T))  # water [0, P), walls, balls, spoon
+        self.vel = ti.Vector.field(2, f32, shape=(B, T))
+        self.local = ti.Vector.field(2, f32, shape=(B, T))  # body-frame offset of a boundary particle
+        self.live = ti.field(ti.i32, shape=(B, T))
+        self.psi = ti.field(f32, shape=(B, T))
+        self.force = ti.Vector.field(2, f32, shape=(B, T))  # water's force on a boundary particle
+        self.rho = ti.field(f32, shape=(B, P))
+        self.prs = ti.field(f32, shape=(B, P))
+        self.vort = ti.field(f32, shape=(B, P))
+        self.acc = ti.Vector.field(2, f32, shape=(B, P))
+        self.nbr = ti.field(ti.i32, shape=(B, P, MAX_NEIGHBOURS))  # neighbour lists of the density pass
+        self.n_nbr = ti.field(ti.i32, shape=(B, P))
+        self.cell_of = ti.field(ti.i32, shape=(B, T))
+        self.entries = ti.field(ti.i32, shape=(B, T))
+        self.cell_start = ti.field(ti.i32, shape=(B, nc * nc + 1))
+        self.cell_fill = ti.field(ti.i32, shape=(B, nc * nc))
+        self.n_part = ti.field(ti.i32, shape=B)
+        self.active = ti.field(ti.i32, shape=B)
+        self.diverged = ti.field(ti.i32, shape=B)
+        self.time = ti.field(ti.f64, shape=B)
+        self.gravity = ti.field(f32, shape=B)
+        self.eos_b = ti.field(f32, shape=B)  # Tait constant stiffness / 7
+        self.nu = ti.field(f32, shape=B)  # effective kinematic viscosity
+        self.vort_eps = ti.field(f32, shape=B)
+        # balls
+        self.bx = ti.Vector.field(2, f32, shape=(B, Nb))
+        self.bv = ti.Vector.field(2, f32, shape=(B, Nb))
+        self.btheta = ti.field(f32, shape=(B, Nb))
+        self.bomega = ti.field(f32, shape=(B, Nb))
+        self.br = ti.field(f32, shape=(B, Nb))
+        self.bmass = ti.field(f32, shape=(B, Nb))
+        self.bactive = ti.field(ti.i32, shape=(B, Nb))
+        self.bcount = ti.field(ti.i32, shape=(B, Nb))
+        self.bimpulse = ti.Vector.field(2, f32, shape=(B, Nb))
+        self.bcontact = ti.field(ti.i32, shape=(B, Nb, 3))
+        # spoon
+        self.s_pose = ti.Vector.field(3, f32, shape=B)
+        self.s_vel = ti.Vector.field(3, f32, shape=B)
+        self.s_cmd = ti.Vector.field(3, f32, shape=B)
+        self.s_shape = ti.Vector.field(5, f32, shape=B)
+        self.s_aabb = ti.Vector.field(4, f32, shape=B)
+        self.s_count = ti.field(ti.i32, shape=B)
+        self.s_impulse = ti.Vector.field(3, f32, shape=B)
+
+    @ti.kernel
+    def _k_init_walls(self, pts: ti.types.ndarray(dtype=ti.f32, ndim=2), psi: ti.types.ndarray(dtype=ti.f32, ndim=1)):
+        for b, j in ti.ndrange(self.B, self.T):
+            self.live[b, j] = 0
+            self.pos[b, j] = ti.Vector([0.5, 0.5])
+            self.vel[b, j] = ti.Vector([0.0, 0.0])
+            self.force[b, j] = ti.Vector([0.0, 0.0])
+            if j >= self.P and j < self.BALL0:
+                w = j - self.P
+                self.pos[b, j] = ti.Vector([pts[w, 0], pts[w, 1]])
+                self.psi[b, j] = psi[w]
+                self.live[b, j] = 1
+
+    # ------------------------------------------------------------ spoon geometry
+    @ti.func
+    def _spoon_points(self, b):
+        sh = self.s_shape[b]
+        w, h, s, f = sh[0], sh[1], sh[2], sh[3]
+        p0 = ti.Vector([-0.5 * w, 0.0])
+        p1 = ti.Vector([0.5 * w, 0.0])
+        pl = ti.Vector([-0.5 * w + (s - f) * h, h])
+        pr = ti.Vector([0.5 * w + (s + f) * h, h])
+        return p0, p1, pl, pr
+
+    @ti.func
+    def _spoon_sdf(self, b, pw):
+        """Signed distance and outward world normal of the spoon at world point ``pw``."""
+        pose = self.s_pose[b]
+        c, s = ti.cos(pose[2]), ti.sin(pose[2])
+        d = pw - ti.Vector([pose[0], pose[1]])
+        pl_ = ti.Vector([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+        p0, p1, pl, pr = self._spoon_points(b)
+        q = _segment_closest(pl_, p0, p1)
+        best = (pl_ - q).norm_sqr()
+        q2 = _segment_closest(pl_, p0, pl)
+        d2 = (pl_ - q2).norm_sqr()
+        if d2 < best:
+            best, q = d2, q2
+        q3 = _segment_closest(pl_, p1, pr)
+        d3 = (pl_ - q3).norm_sqr()
+        if d3 < best:
+            best, q = d3, q3
+        dist = ti.sqrt(best)
+        nl = ti.Vector([0.0, 1.0])
+        if dist > 1e-9:
+            nl = (pl_ - q) / dist
+        return dist - 0.5 * self.s_shape[b][4], _rotate(nl, c, s)
+
+    @ti.func
+    def _spoon_point_velocity(self, b, pw):
+        pose, vel = self.s_pose[b], self.s_vel[b]
+        r = pw - ti.Vector([pose[0], pose[1]])
+        return ti.Vector([vel[0] - vel[2] * r[1], vel[1] + vel[2] * r[0]])
+
+    @ti.func
+    def _in_spoon_aabb(self, b, p):
+        a = self.s_aabb[b]
+        return p[0] >= a[0] and p[0] <= a[1] and p[1] >= a[2] and p[1] <= a[3]
+
+    @ti.func
+    def _spoon_extent(self, b, angle):
+        """Bounds (lo, hi) of the spoon's centre-line points, rotated by ``angle``, relative to its origin."""
+        c, s = ti.cos(angle), ti.sin(angle)
+        p0, p1, pl, pr = self._spoon_points(b)
+        lo = ti.Vector([1e9, 1e9])
+        hi = ti.Vector([-1e9, -1e9])
+        for q in ti.static([p0, p1, pl, pr]):
+            w = _rotate(q, c, s)
+            lo = ti.min(lo, w)
+            hi = ti.max(hi, w)
+        return lo, hi
+
+    @ti.func
+    def _update_spoon_aabb(self, b):
+        pose = self.s_pose[b]
+        lo, hi = self._spoon_extent(b, pose[2])
+        margin = 0.5 * self.s_shape[b][4] + 2.5 * self.dx
+        self.s_aabb[b] = ti.Vector([pose[0] + lo[0] - margin, pose[0] + hi[0] + margin,
+                                    pose[1] + lo[1] - margin, pose[1] + hi[1] + margin])
+
+    @ti.func
+    def _spoon_kinematics(self, b, dt):
+        vlo = ti.Vector(self._vel_lo)
+        vhi = ti.Vector(self._vel_hi)
+        plo = ti.Vector(self._pos_lo)
+        phi = ti.Vector(self._pos_hi)
+        vel = ti.min(ti.max(self.s_vel[b] + dt * self.s_cmd[b], vlo), vhi)
+        pose = self.s_pose[b] + dt * vel
+        for d in ti.static(range(3)):
+            if pose[d] < plo[d]:
+                pose[d] = plo[d]
+                vel[d] = ti.max(vel[d], 0.0)
+            if pose[d] > phi[d]:
+                pose[d] = phi[d]
+                vel[d] = ti.min(vel[d], 0.0)
+        # Stop short of the tank's faces by three cells, as MPM does: room for water to
+        # flow out rather than be squeezed between a kinematic spoon and a wall.
+        lo, hi = self._spoon_extent(b, pose[2])
+        gap = 0.5 * self.s_shape[b][4] + 3.0 * self.dx
+        for d in ti.static(range(2)):
+            if pose[d] + lo[d] < self.wall_lo + gap:
+                pose[d] = self.wall_lo + gap - lo[d]
+                vel[d] = ti.max(vel[d], 0.0)
+            if pose[d] + hi[d] > self.wall_hi - gap:
+                pose[d] = self.wall_hi - gap - hi[d]
+                vel[d] = ti.min(vel[d], 0.0)
+        self.s_pose[b] = pose
+        self.s_vel[b] = vel
+        self._update_spoon_aabb(b)
+
+    # ----------------------------------------------------------- neighbour grid
+    @ti.func
+    def _cell(self, x):
+        ci = ti.cast(ti.floor(x * self.nc), ti.i32)
+        return ti.max(ti.min(ci, self.nc - 1), 0)
+
+    @ti.kernel
+    def _k_prepare(self):
+        """Boundary particles follow their bodies; counting sort of every live particle into cells."""
+        for b, j in ti.ndrange(self.B, self.T - self.BALL0):
+            if self.active[b] == 1:
+                slot = self.BALL0 + j
+                if slot < self.SP0:
+                    k = j // self.NBL
+                    if self.live[b, slot] == 1:
+                        c, s = ti.cos(self.btheta[b, k]), ti.sin(self.btheta[b, k])
+                        r = _rotate(self.local[b, slot], c, s)
+                        self.pos[b, slot] = self.bx[b, k] + r
+                        self.vel[b, slot] = self.bv[b, k] + self.bomega[b, k] * _perp(r)
+                elif self.live[b, slot] == 1:
+                    pose = self.s_pose[b]
+                    c, s = ti.cos(pose[2]), ti.sin(pose[2])
+                    pw = ti.Vector([pose[0], pose[1]]) + _rotate(self.local[b, slot], c, s)
+                    self.pos[b, slot] = pw
+                    self.vel[b, slot] = self._spoon_point_velocity(b, pw)
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            if self.active[b] == 1:
+                self._sort_scene(b)
+
+    @ti.kernel
+    def _k_sort(self):
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            self._sort_scene(b)
+
+    @ti.func
+    def _sort_scene(self, b):
+        ncell = self.nc * self.nc
+        for c in range(ncell):
+            self.cell_fill[b, c] = 0
+        for k in range(self.T):
+            self.cell_of[b, k] = -1
+            if (k < self.P and k < self.n_part[b]) or (k >= self.P and self.live[b, k] == 1):
+                ci = self._cell(self.pos[b, k])
+                c = ci[1] * self.nc + ci[0]
+                self.cell_of[b, k] = c
+                self.cell_fill[b, c] += 1
+        run = 0
+        for c in range(ncell):
+            self.cell_start[b, c] = run
+            run += self.cell_fill[b, c]
+            self.cell_fill[b, c] = self.cell_start[b, c]
+        self.cell_start[b, ncell] = run
+        for k in range(self.T):
+            c = self.cell_of[b, k]
+            if c >= 0:
+                self.entries[b, self.cell_fill[b, c]] = k
+                self.cell_fill[b, c] += 1
+
+    # ----------------------------------------------------------------- physics
+    @ti.kernel
+    def _k_density(self):
+        h = self.h
+        supp2 = self.support * self.support
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.active[b] == 1 and i < self.n_part[b]:
+                xi = self.pos[b, i]
+                vi = self.vel[b, i]
+                ci = self._cell(xi)
+                rho = 0.0
+                om = 0.0
+                cnt = 0
+                want_vort = self.vort_eps[b] > 0.0
+                for dj in ti.static(range(-1, 2)):
+                    for di in ti.static(range(-1, 2)):
+                        cx, cy = ci[0] + di, ci[1] + dj
+                        if cx >= 0 and cx < self.nc and cy >= 0 and cy < self.nc:
+                            c = cy * self.nc + cx
+                            for e in range(self.cell_start[b, c], self.cell_start[b, c + 1]):
+                                k = self.entries[b, e]
+                                d = xi - self.pos[b, k]
+                                r2 = d.norm_sqr()
+                                if r2 < supp2:
+                                    r = ti.sqrt(r2)
+                                    w = cubic_w(r, h)
+                                    if k != i and cnt < MAX_NEIGHBOURS:
+                                        self.nbr[b, i, cnt] = k
+                                        cnt += 1
+                                    if k < self.P:
+                                        rho += self.p_mass * w
+                                        if want_vort and r > 1e-9 * h:
+                                            grad = cubic_dw(r, h) / r * d
+                                            om += (self.p_mass / self.rho0) * _cross(grad, self.vel[b, k] - vi)
+                                    else:
+                                        rho += self.psi[b, k] * w
+                self.rho[b, i] = rho
+                self.n_nbr[b, i] = cnt
+                ratio = ti.max(rho / self.rho0, 1.0)
+                self.prs[b, i] = self.eos_b[b] * (ratio ** EOS_EXPONENT - 1.0)
+                self.vort[b, i] = om
+                if not (rho < 2.0 * self.rho0):
+                    self.diverged[b] = 3
+
+    @ti.kernel
+    def _k_forces(self, dt: ti.f32):
+        h = self.h
+        supp2 = self.support * self.support
+        eps2 = 0.01 * h * h
+        m = self.p_mass
+        # water: pressure, viscosity, vorticity confinement (gathers)
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.active[b] == 1 and i < self.n_part[b]:
+                xi = self.pos[b, i]
+                vi = self.vel[b, i]
+                rhoi = self.rho[b, i]
+                pi = self.prs[b, i] / (rhoi * rhoi)
+                nu8 = 8.0 * self.nu[b]
+                oi = ti.abs(self.vort[b, i])
+                want_vort = self.vort_eps[b] > 0.0
+                acc = ti.Vector([0.0, -self.gravity[b]])
+                eta = ti.Vector([0.0, 0.0])
+                for q in range(self.n_nbr[b, i]):
+                    k = self.nbr[b, i, q]
+                    d = xi - self.pos[b, k]
+                    r2 = d.norm_sqr()
+                    if r2 > 1e-12 * h * h:
+                        r = ti.sqrt(r2)
+                        grad = cubic_dw(r, h) / r * d
+                        vij = vi - self.vel[b, k]
+                        visc = vij.dot(d) / (r2 + eps2)
+                        if k < self.P:
+                            rhok = self.rho[b, k]
+                            acc -= m * (pi + self.prs[b, k] / (rhok * rhok)) * grad
+                            acc += nu8 * (m / rhok) * visc * grad
+                            if want_vort:
+                                eta += (m / rhok) * (ti.abs(self.vort[b, k]) - oi) * grad
+                        else:
+                            psi = self.psi[b, k]
+                            acc -= psi * 2.0 * pi * grad
+                            acc += nu8 * (psi / self.rho0) * visc * grad
+                if want_vort:
+                    en = eta.norm()
+                    if en > 1e-9:
+                        nrm = eta / en
+                        om = self.vort[b, i]
+                        acc += self.vort_eps[b] * ti.Vector([nrm[1] * om, -nrm[0] * om])
+                self.acc[b, i] = acc
+        # boundary particles of balls and spoon: the opposite of what they do to the water
+        for b, j in ti.ndrange(self.B, self.T - self.BALL0):
+            slot = self.BALL0 + j
+            if self.active[b] == 1 and self.live[b, slot] == 1:
+                xb = self.pos[b, slot]
+                vb = self.vel[b, slot]
+                psi = self.psi[b, slot]
+                nu8 = 8.0 * self.nu[b]
+                f = ti.Vector([0.0, 0.0])
+                ci = self._cell(xb)
+                for dj in ti.static(range(-1, 2)):
+                    for di in ti.static(range(-1, 2)):
+                        cx, cy = ci[0] + di, ci[1] + dj
+                        if cx >= 0 and cx < self.nc and cy >= 0 and cy < self.nc:
+                            c = cy * self.nc + cx
+                            for e in range(self.cell_start[b, c], self.cell_start[b, c + 1]):
+                                i = self.entries[b, e]
+                                if i < self.P:
+                                    d = self.pos[b, i] - xb
+                                    r2 = d.norm_sqr()
+                                    if r2 < supp2 and r2 > 1e-12 * h * h:
+                                        r = ti.sqrt(r2)
+                                        grad = cubic_dw(r, h) / r * d
+                                        rhoi = self.rho[b, i]
+                                        visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
+                                        f += m * psi * 2.0 * self.prs[b, i] / (rhoi * rhoi) * grad
+                                        f -= m * nu8 * (psi / self.rho0) * visc * grad
+                self.force[b, slot] = f
+        # bodies: one thread per scene
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            if self.active[b] == 1:
+                self._bodies(b, dt)
+
+    @ti.func
+    def _bodies(self, b, dt):
+        g = ti.Vector([0.0, -self.gravity[b]])
+        for k in range(self.N):
+            if self.bactive[b, k] == 1:
+                c = self.bx[b, k]
+                f = ti.Vector([0.0, 0.0])
+                tau = 0.0
+                base = self.BALL0 + k * self.NBL
+                for j in range(self.bcount[b, k]):
+                    fj = self.force[b, base + j]
+                    f += fj
+                    tau += _cross(self.pos[b, base + j] - c, fj)
+                m = self.bmass[b, k]
+                r = self.br[b, k]
+                self.bimpulse[b, k] = self.bimpulse[b, k] + dt * f
+                self.bv[b, k] = self.bv[b, k] + dt * (f / m + g)
+                self.bomega[b, k] = self.bomega[b, k] + dt * tau / (0.5 * m * r * r)
+        self._rigid_step(b, dt)
+        pose = self.s_pose[b]
+        o = ti.Vector([pose[0], pose[1]])
+        fs = ti.Vector([0.0, 0.0])
+        ts = 0.0
+        for j in range(self.s_count[b]):
+            fj = self.force[b, self.SP0 + j]
+            fs += fj
+            ts += _cross(self.pos[b, self.SP0 + j] - o, fj)
+        self.s_impulse[b] = self.s_impulse[b] + dt * ti.Vector([fs[0], fs[1], ts])
+        self._spoon_kinematics(b, dt)
+
+    @ti.func
+    def _resolve_static_contact(self, b, k, nrm, pen, vs, kind: ti.template()):
+        """Impulse and projection of ball k against a kinematic body (wall, spoon) moving at vs."""
+        r = self.br[b, k]
+        m = self.bmass[b, k]
+        inertia = 0.5 * m * r * r
+        rc = -r * nrm
+        V = self.bv[b, k]
+        om = self.bomega[b, k]
+        vrel = V + om * _perp(rc) - vs
+        vn = vrel.dot(nrm)
+        if vn < 0.0:
+            jn = -(1.0 + self.cfg.restitution) * vn * m
+            t = _perp(nrm)
+            vt = vrel.dot(t)
+            kt = 1.0 / m + r * r / inertia
+            jt = ti.math.clamp(-vt / kt, -self.cfg.friction * jn, self.cfg.friction * jn)
+            V += (jn * nrm + jt * t) / m
+            om += _cross(rc, jt * t) / inertia
+        self.bv[b, k] = V
+        self.bomega[b, k] = om
+        self.bx[b, k] = self.bx[b, k] + pen * nrm
+        self.bcontact[b, k, kind] = 1
+
+    @ti.func
+    def _rigid_step(self, b, dt):
+        for k in range(self.N):
+            if self.bactive[b, k] == 1:
+                c = self.bx[b, k]
+                r = self.br[b, k]
+                zero = ti.Vector([0.0, 0.0])
+                if c[0] - r < self.wall_lo:
+                    self._resolve_static_contact(b, k, ti.Vector([1.0, 0.0]), self.wall_lo - (c[0] - r), zero, 0)
+                if c[0] + r > self.wall_hi:
+                    self._resolve_static_contact(b, k, ti.Vector([-1.0, 0.0]), c[0] + r - self.wall_hi, zero, 0)
+                c = self.bx[b, k]
+                if c[1] - r < self.wall_lo:
+                    self._resolve_static_contact(b, k, ti.Vector([0.0, 1.0]), self.wall_lo - (c[1] - r), zero, 0)
+                if c[1] + r > self.wall_hi:
+                    self._resolve_static_contact(b, k, ti.Vector([0.0, -1.0]), c[1] + r - self.wall_hi, zero, 0)
+                c = self.bx[b, k]
+                if self._in_spoon_aabb(b, c):
+                    phi, nrm = self._spoon_sdf(b, c)
+                    if phi < r:
+                        vs = self._spoon_point_velocity(b, c - phi * nrm)
+                        self._resolve_static_contact(b, k, nrm, r - phi, vs, 2)
+        for k in range(self.N):
+            for l in range(k + 1, self.N):
+                if self.bactive[b, k] == 1 and self.bactive[b, l] == 1:
+                    d = self.bx[b, l] - self.bx[b, k]
+                    rk, rl = self.br[b, k], self.br[b, l]
+                    dist = d.norm()
+                    if dist < rk + rl and dist > 1e-9:
+                        nrm = d / dist
+                        mk, ml = self.bmass[b, k], self.bmass[b, l]
+                        ik, il = 0.5 * mk * rk * rk, 0.5 * ml * rl * rl
+                        ck, cl = rk * nrm, -rl * nrm
+                        vrel = (self.bv[b, l] + self.bomega[b, l] * _perp(cl)) - (self.bv[b, k] + self.bomega[b, k] * _perp(ck))
+                        vn = vrel.dot(nrm)
+                        if vn < 0.0:
+                            jn = -(1.0 + self.cfg.restitution) * vn / (1.0 / mk + 1.0 / ml)
+                            t = _perp(nrm)
+                            vt = vrel.dot(t)
+                            kt = 1.0 / mk + 1.0 / ml + rk * rk / ik + rl * rl / il
+                            jt = ti.math.clamp(-vt / kt, -self.cfg.friction * jn, self.cfg.friction * jn)
+                            imp = jn * nrm + jt * t
+                            self.bv[b, l] = self.bv[b, l] + imp / ml
+                            self.bv[b, k] = self.bv[b, k] - imp / mk
+                            self.bomega[b, l] = self.bomega[b, l] + _cross(cl, jt * t) / il
+                            self.bomega[b, k] = self.bomega[b, k] - _cross(ck, jt * t) / ik
+                        pen = rk + rl - dist
+                        wk = (1.0 / mk) / (1.0 / mk + 1.0 / ml)
+                        self.bx[b, k] = self.bx[b, k] - wk * pen * nrm
+                        self.bx[b, l] = self.bx[b, l] + (1.0 - wk) * pen * nrm
+                        self.bcontact[b, k, 1] = 1
+                        self.bcontact[b, l, 1] = 1
+        for k in range(self.N):
+            if self.bactive[b, k] == 1:
+                V = self.bv[b, k]
+                if not (_is_finite(V[0]) and _is_finite(V[1]) and _is_finite(self.bomega[b, k])):
+                    self.diverged[b] = 4
+                    self.bv[b, k] = ti.Vector([0.0, 0.0])
+                    self.bomega[b, k] = 0.0
+                elif V.norm_sqr() > self.speed_limit * self.speed_limit:
+                    self.diverged[b] = 4
+                self.bx[b, k] = ti.min(ti.max(self.bx[b, k] + dt * self.bv[b, k], 0.0), 1.0)
+                self.btheta[b, k] = self.btheta[b, k] + dt * self.bomega[b, k]
+
+    @ti.kernel
+    def _k_integrate(self, dt: ti.f32):
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.active[b] == 1 and i < self.n_part[b]:
+                xp = self.pos[b, i]
+                v = self.vel[b, i] + dt * self.acc[b, i]
+                xn = xp + dt * v
+                # safeguard: nothing ends inside a body (the boundary particles keep water out
+                # at rest; this catches fast impacts), and nothing leaves the tank
+                for k in range(self.N):
+                    if self.bactive[b, k] == 1:
+                        d = xn - self.bx[b, k]
+                        r = self.br[b, k]
+                        d2 = d.norm_sqr()
+                        if d2 < r * r:
+                            dist = ti.sqrt(d2)
+                            nrm = ti.Vector([0.0, 1.0])
+                            if dist > 1e-9:
+                                nrm = d / dist
+                            xn = self.bx[b, k] + nrm * r
+                            vb = self.bv[b, k] + self.bomega[b, k] * _perp(nrm * r)
+                            vn = (v - vb).dot(nrm)
+                            if vn < 0.0:
+                                v -= vn * nrm
+                if self._in_spoon_aabb(b, xn):
+                    phi, nrm = self._spoon_sdf(b, xn)
+                    if phi < 0.0:
+                        xn -= phi * nrm
+                        vn = (v - self._spoon_point_velocity(b, xn)).dot(nrm)
+                        if vn < 0.0:
+                            v -= vn * nrm
+                for a in ti.static(range(2)):
+                    if xn[a] < self.wall_lo:
+                        xn[a] = self.wall_lo
+                        v[a] = ti.max(v[a], 0.0)
+                    if xn[a] > self.wall_hi:
+                        xn[a] = self.wall_hi
+                        v[a] = ti.min(v[a], 0.0)
+                ok = _is_finite(xn[0]) and _is_finite(xn[1]) and _is_finite(v[0]) and _is_finite(v[1])
+                if not ok:
+                    self.diverged[b] = 1
+                    xn = xp
+                    v = ti.Vector([0.0, 0.0])
+                elif v.norm_sqr() > self.speed_limit * self.speed_limit:
+                    self.diverged[b] = 2
+                self.pos[b, i] = xn
+                self.vel[b, i] = v
+        for b in range(self.B):
+            if self.active[b] == 1:
+                self.time[b] += dt
+                if self.diverged[b] != 0:
+                    self.active[b] = 0
+
+    @ti.kernel
+    def _k_begin(self):
+        for b in range(self.B):
+            if self.active[b] == 1:
+                self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
+                for k in range(self._nb):
+                    self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
+                    for c in ti.static(range(3)):
+                        self.bcontact[b, k, c] = 0
+
+    def _substeps(self, n_ctrl: int):
+        dt = self.dt
+        for _ in range(n_ctrl):
+            self._k_begin()
+            for _ in range(self.n_substeps):
+                self._k_prepare()
+                self._k_density()
+                self._k_forces(dt)
+                self._k_integrate(dt)
+
+    # ------------------------------------------------------------------ reset
+    @ti.kernel
+    def _k_reset(
+        self,
+        ids: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        xp: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        npart: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        scal: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        balls: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        spoon: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        bl: ti.types.ndarray(dtype=ti.f32, ndim=4),
+        bpsi: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        bcnt: ti.types.ndarray(dtype=ti.i32, ndim=2),
+        sl: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        spsi: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        scnt: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for q, p in ti.ndrange(ids.shape[0], self.P):
+            b = ids[q]
+            self.pos[b, p] = ti.Vector([0.5, 0.5])
+            if p < npart[q]:
+                self.pos[b, p] = ti.Vector([xp[q, p, 0], xp[q, p, 1]])
+            self.vel[b, p] = ti.Vector([0.0, 0.0])
+            self.acc[b, p] = ti.Vector([0.0, 0.0])
+            self.rho[b, p] = self.rho0
+            self.prs[b, p] = 0.0
+            self.vort[b, p] = 0.0
+        for q, j in ti.ndrange(ids.shape[0], self.T - self.BALL0):
+            b = ids[q]
+            slot = self.BALL0 + j
+            self.live[b, slot] = 0
+            self.force[b, slot] = ti.Vector([0.0, 0.0])
+            self.vel[b, slot] = ti.Vector([0.0, 0.0])
+            if slot < self.SP0:
+                k = j // self.NBL
+                jj = j - k * self.NBL
+                if jj < bcnt[q, k]:
+                    self.live[b, slot] = 1
+                    self.local[b, slot] = ti.Vector([bl[q, k, jj, 0], bl[q, k, jj, 1]])
+                    self.psi[b, slot] = bpsi[q, k, jj]
+                    self.pos[b, slot] = ti.Vector([balls[q, k, 0], balls[q, k, 1]]) + self.local[b, slot]
+            else:
+                jj = slot - self.SP0
+                if jj < scnt[q]:
+                    self.live[b, slot] = 1
+                    self.local[b, slot] = ti.Vector([sl[q, jj, 0], sl[q, jj, 1]])
+                    self.psi[b, slot] = spsi[q, jj]
+        for q in range(ids.shape[0]):
+            b = ids[q]
+            self.n_part[b] = npart[q]
+            self.gravity[b] = scal[q, 0]
+            self.eos_b[b] = scal[q, 1]
+            self.nu[b] = scal[q, 2]
+            self.vort_eps[b] = scal[q, 3]
+            self.time[b] = 0.0
+            self.active[b] = 1
+            self.diverged[b] = 0
+            for k in range(self._nb):
+                self.bx[b, k] = ti.Vector([balls[q, k, 0], balls[q, k, 1]])
+                self.br[b, k] = balls[q, k, 2]
+                self.bmass[b, k] = balls[q, k, 3]
+                self.bactive[b, k] = ti.cast(balls[q, k, 4], ti.i32)
+                self.bcount[b, k] = bcnt[q, k]
+                self.bv[b, k] = ti.Vector([0.0, 0.0])
+                self.btheta[b, k] = 0.0
+                self.bomega[b, k] = 0.0
+                self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
+                for c in ti.static(range(3)):
+                    self.bcontact[b, k, c] = 0
+            self.s_pose[b] = ti.Vector([spoon[q, 0], spoon[q, 1], spoon[q, 2]])
+            self.s_vel[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.s_cmd[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.s_shape[b] = ti.Vector([spoon[q, 3], spoon[q, 4], spoon[q, 5], spoon[q, 6], spoon[q, 7]])
+            self.s_count[b] = scnt[q]
+            self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
+            self._update_spoon_aabb(b)
+
+    def _ball_samples(self, radius: float):
+        key = round(float(radius), 7)
+        if key not in self._ball_cache:
+            pts = _bnd.ball_points(key, self.h, self.cfg.boundary_layers)
+            self._ball_cache[key] = (pts, _bnd.psi_of(pts, self.h, self.rho0, self.gamma))
+        return self._ball_cache[key]
+
+    def _boundary_samples(self, params: SceneParams2D, init) -> tuple:
+        n, Nb = params.n, self._nb
+        bl = torch.zeros(n, Nb, self.NBL, 2)
+        bpsi = torch.zeros(n, Nb, self.NBL)
+        bcnt = torch.zeros(n, Nb, dtype=torch.int32)
+        for q in range(n):
+            for k in range(int(params.num_balls[q])):
+                pts, psi = self._ball_samples(float(init.balls[q, k, 2]))
+                bl[q, k, : len(pts)] = pts
+                bpsi[q, k, : len(pts)] = psi
+                bcnt[q, k] = len(pts)
+        sl = torch.zeros(n, self.NS, 2)
+        spsi = torch.zeros(n, self.NS)
+        scnt = torch.zeros(n, dtype=torch.int32)
+        for q in range(n):
+            pts = _bnd.spoon_points(params.spoon_shape[q], self.h, self.cfg.boundary_layers)
+            if len(pts) > self.NS:
+                raise RuntimeError(f"spoon needs {len(pts)} boundary particles, capacity {self.NS}")
+            sl[q, : len(pts)] = pts
+            spsi[q, : len(pts)] = _bnd.psi_of(pts, self.h, self.rho0, self.gamma)
+            scnt[q] = len(pts)
+        return bl, bpsi, bcnt, sl, spsi, scnt
+
+    def _hydrostatic(self, x: torch.Tensor, counts: torch.Tensor, params: SceneParams2D) -> torch.Tensor:
+        """Compress the water lattice row by row so each particle starts at its hydrostatic density."""
+        _, _, y0, y1 = _layout.pool_box(self.cfg)
+        x = x.clone()
+        valid = torch.arange(x.shape[1])[None, :] < counts[:, None]
+        level = torch.where(valid, x[..., 1], torch.full_like(x[..., 1], -1.0)).amax(1) + 0.5 * self.h
+        ratio = (params.gravity / params.stiffness)[:, None]  # g rho0 / K: compression per unit depth
+        z = (x[..., 1] - y0).clamp_min(0.0)
+        depth0 = (level[:, None] - y0)
+        shrink = ratio * (depth0 * z - 0.5 * z * z)  # integral of the compression g (level - y) / K from the floor
+        x[..., 1] = torch.where(valid, x[..., 1] - shrink, x[..., 1])
+        return x
+
+    def reset(self, params: SceneParams2D | None = None, env_ids=None, generator: torch.Generator | None = None) -> None:
+        """Re-initialise some scenes (all by default) with new parameters and layouts.
+
+        Args:
+            params: parameters for the scenes being reset (first dim = their
+                number); ``None`` uses :meth:`SceneParams2D.default`. Its
+                optional ``viscosity`` / ``vorticity`` default to the config's.
+            env_ids: which scenes: ``None`` (all), a bool mask of shape (B,)
+                or a 1-D tensor/list of indices.
+            generator: torch Generator for the drawn ball layout.
+
+        The scenes not named keep their whole state untouched.
+        """
+        ids = self._scene_ids(env_ids)
+        if len(ids) == 0:
+            return
+        if not self._has_reset and len(ids) != self.B:
+            raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
+        if params is None:
+            params = SceneParams2D.default(len(ids), max_balls=self.N, num_balls=min(5, self.N))
+        if not isinstance(params, SceneParams2D):
+            raise ValueError(f"params must be a SceneParams2D; got {type(params).__name__}")
+        if params.n != len(ids):
+            raise ValueError(f"params describe {params.n} scenes but {len(ids)} scenes are being reset")
+        params = params.validate(
+            self.N, min_thickness=self.min_thickness, max_stiffness=self.cfg.max_stiffness,
+            max_gravity=self.cfg.max_gravity, min_radius=self.min_radius,
+        )
+        if params.viscosity is None:
+            params.viscosity = torch.full((params.n,), float(self.cfg.viscosity))
+        if params.vorticity is None:
+            params.vorticity = torch.full((params.n,), float(self.cfg.vorticity))
+        if (params.viscosity > self.cfg.max_viscosity).any():
+            raise ValueError(
+                f"viscosity must be <= the simulator's max_viscosity={self.cfg.max_viscosity} (its time step is sized "
+                f"for it); got {params.viscosity.max().item():.4g}. Build the simulator with a larger max_viscosity."
+            )
+        init = _layout.initial_layout(self.cfg, params, self.P, generator=generator)
+        xp = self._hydrostatic(init.particles, init.num_particles, params)
+        nu = params.viscosity + self.cfg.artificial_viscosity * self.h * params.stiffness.sqrt() / 8.0
+        scal = torch.stack([params.gravity, params.stiffness / EOS_EXPONENT, nu, params.vorticity], -1).float().contiguous()
+        bl, bpsi, bcnt, sl, spsi, scnt = self._boundary_samples(params, init)
+        ids_t = torch.as_tensor(ids, dtype=torch.int32)
+        self._k_reset(
+            ids_t, xp.contiguous(), init.num_particles.int().contiguous(), scal, init.balls.contiguous(),
+            init.spoon.contiguous(), bl.contiguous(), bpsi.contiguous(), bcnt.contiguous(), sl.contiguous(),
+            spsi.contiguous(), scnt.contiguous(),
+        )
+        realised = params.replace(ball_position=init.balls[:, : self.N, :2].clone(), spoon_pose=init.spoon[:, :3].clone())
+        if self._params is None:
+            self._params = realised
+        else:
+            for key, value in realised.to_dict().items():
+                mine = getattr(self._params, key)
+                if mine is None:
+                    mine = torch.zeros((self.B,) + tuple(value.shape[1:]), dtype=value.dtype)
+                    setattr(self._params, key, mine)
+                mine[ids_t.long()] = value
+        self._has_reset = True
+
+    def _scene_ids(self, env_ids) -> list[int]:
+        if env_ids is None:
+            return list(range(self.B))
+        t = torch.as_tensor(env_ids)
+        if t.dtype == torch.bool:
+            t = t.reshape(-1)
+            if t.numel() != self.B:
+                raise ValueError(f"a bool env_ids mask must have {self.B} entries (one per scene); got {t.numel()}")
+            return torch.nonzero(t).flatten().tolist()
+        t = t.reshape(-1).long()
+        if t.numel() and (t.min() < 0 or t.max() >= self.B):
+            raise ValueError(f"env_ids must lie in [0, {self.B - 1}]; got {t.tolist()}")
+        if t.unique().numel() != t.numel():
+            raise ValueError(f"env_ids must not repeat; got {t.tolist()}")
+        return sorted(t.tolist())
+
+    # ------------------------------------------------------------------- step
+    def _check_command(self, command) -> torch.Tensor:
+        if not isinstance(command, torch.Tensor):
+            raise ValueError(f"command must be a torch.Tensor of shape ({self.B}, 3); got {type(command).__name__}")
+        if tuple(command.shape) != (self.B, 3):
+            raise ValueError(f"command must have shape ({self.B}, 3) = (scenes, [ax, ay, a_angle]); got {tuple(command.shape)}")
+        if not command.is_floating_point():
+            raise ValueError(f"command must be a floating-point tensor; got {command.dtype}")
+        command = command.detach().to("cpu", torch.float32)
+        if not torch.isfinite(command).all():
+            bad = torch.nonzero(~torch.isfinite(command).all(-1)).flatten().tolist()
+            raise ValueError(f"command must be finite; scenes {bad} hold NaN or inf")
+        lo = torch.tensor(self.cfg.spoon_acceleration_bounds[0])
+        hi = torch.tensor(self.cfg.spoon_acceleration_bounds[1])
+        return torch.maximum(torch.minimum(command, hi), lo).contiguous()
+
+    def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
+        """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
+
+        Args:
+            command: (B, 3) spoon acceleration (x, y, angle), clipped to
+                ``spoon_acceleration_bounds``; held for the steps.
+            n_steps: control steps to take with this command.
+
+        Raises:
+            ValueError: wrong shape, dtype, or non-finite command.
+            SimulationDiverged: a scene went non-finite or ran away, when
+                ``on_divergence="raise"``.
+        """
+        if not self._has_reset:
+            raise RuntimeError("call reset() before step()")
+        if not isinstance(n_steps, int) or n_steps < 1:
+            raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
+        cmd = self._check_command(command)
+        self.s_cmd.from_torch(cmd)
+        self._substeps(n_steps)
+        self._check_divergence()
+
+    def _check_divergence(self):
+        flags = self.diverged.to_torch()
+        if self.cfg.on_divergence == "raise" and (flags != 0).any():
+            b = int(torch.nonzero(flags).flatten()[0])
+            raise SimulationDiverged(b, SPH_DIVERGENCE_REASONS.get(int(flags[b]), "unknown"), self.scene_parameters(b))
+
+    def scene_parameters(self, b: int) -> dict:
+        """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""
+        p = self._params
+        nb = int(p.num_balls[b])
+        return {
+            "solver": "sph",
+            "resolution": self.n,
+            "gravity": float(p.gravity[b]),
+            "stiffness": float(p.stiffness[b]),
+            "viscosity": float(p.viscosity[b]),
+            "vorticity": float(p.vorticity[b]),
+            "num_balls": nb,
+            "density_ratio": [round(float(x), 4) for x in p.density_ratio[b, :nb]],
+            "ball_radius": [round(float(x), 4) for x in p.ball_radius[b, :nb]],
+            "spoon_shape": [round(float(x), 4) for x in p.spoon_shape[b]],
+        }
+
+    # ------------------------------------------------------------------- state
+    @ti.kernel
+    def _k_export_grid(self, out: ti.types.ndarray(dtype=ti.f32, ndim=4)):
+        h = self.h
+        supp2 = self.support * self.support
+        for b, j, i in ti.ndrange(self.B, self.nc, self.nc):
+            node = ti.Vector([i * self.dx, j * self.dx])
+            num = ti.Vector([0.0, 0.0])
+            den = 0.0
+            if self.diverged[b] == 0:
+                for dj in ti.static(range(-1, 1)):
+                    for di in ti.static(range(-1, 1)):
+                        cx, cy = i + di, j + dj
+                        if cx >= 0 and cy >= 0:
+                            c = cy * self.nc + cx
+                            for e in range(self.cell_start[b, c], self.cell_start[b, c + 1]):
+                                k = self.entries[b, e]
+                                if k < self.P:
+                                    r2 = (node - self.pos[b, k]).norm_sqr()
+                                    if r2 < supp2:
+                                        w = cubic_w(ti.sqrt(r2), h) / self.rho[b, k]
+                                        num += w * self.vel[b, k]
+                                        den += w
+            v = ti.Vector([0.0, 0.0])
+            if den > 0.0:
+                v = num / den
+            out[b, 0, j, i] = v[0]
+            out[b, 1, j, i] = v[1]
+
+    def grid_velocity(self) -> torch.Tensor:
+        """(B, 2, H, W) water velocity on the ``resolution``^2 grid spanning the tank; row 0 is the floor.
+
+        Node (i, j) sits at (i, j) / resolution, as MPM's grid nodes do; its value
+        is the Shepard (kernel-weighted) average of the water within one kernel
+        support, 0 where there is none. A frozen (diverged) scene reads 0.
+        """
+        out = torch.zeros((self.B, 2, self.n, self.n), dtype=torch.float32)
+        self._k_sort()
+        self._k_export_grid(out)
+        return out
+
+    def state(self, grid: bool = True) -> SimState2D:
+        """Everything observable, as torch tensors on CPU (see SimState2D)."""
+        if not self._has_reset:
+            raise RuntimeError("call reset() before state()")
+        N = self.N
+        bx = self.bx.to_torch()[:, :N]
+        bv = self.bv.to_torch()[:, :N]
+        balls = torch.cat([bx, self.btheta.to_torch()[:, :N, None], bv, self.bomega.to_torch()[:, :N, None]], -1)
+        mask = self.bactive.to_torch()[:, :N] == 1
+        spoon = torch.cat([self.s_pose.to_torch(), self.s_vel.to_torch()], -1)
+        shape = self.s_shape.to_torch()
+        diverged = self.diverged.to_torch() != 0
+        s_imp = self.s_impulse.to_torch() / self.cfg.control_dt
+        b_imp = self.bimpulse.to_torch()[:, :N] / self.cfg.control_dt
+        contacts = self.bcontact.to_torch()[:, :N] == 1
+        radius = self.br.to_torch()[:, :N]
+        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape) & mask
+        x, _, live = self.particles()
+        inside = ((x >= self.wall_lo - 1e-5) & (x <= self.wall_hi + 1e-5)).all(-1) & live
+        state = SimState2D(
+            balls=balls * mask[..., None],
+            ball_mask=mask,
+            ball_radius=radius * mask,
+            spoon=spoon,
+            spoon_shape=shape,
+            spoon_force=s_imp[:, :2],
+            spoon_torque=s_imp[:, 2],
+            ball_fluid_force=b_imp * mask[..., None],
+            in_spoon=in_spoon,
+            contacts=contacts & mask[..., None],
+            fluid_mass=inside.sum(-1).float() * self.p_mass,
+            particle_count=self.n_part.to_torch().long(),
+            time=self.time.to_torch().float(),
+            diverged=diverged,
+            grid_velocity=self.grid_velocity() if grid else None,
+        )
+        if diverged.any():
+            state = state.sanitized(diverged)
+        return state
+
+    def particles(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Water particle positions (B, P, 2), velocities (B, P, 2) and a (B, P) mask of the live ones."""
+        n = self.n_part.to_torch().long()
+        mask = torch.arange(self.P)[None, :] < n[:, None]
+        return self.pos.to_torch()[:, : self.P], self.vel.to_torch()[:, : self.P], mask
+
+    def particle_density(self) -> torch.Tensor:
+        """(B, P) SPH density of every water slot at the last substep (rest density 1)."""
+        return self.rho.to_torch()
+
+    def boundary_particles(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Positions (B, K, 2) of the boundary particles (walls, balls, spoon) and a (B, K) mask of the live ones."""
+        return self.pos.to_torch()[:, self.P :], self.live.to_torch()[:, self.P :] == 1
+
+    def pool_box(self) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) of the initial pool (the same as MPM's at the same resolution)."""
+        return _layout.pool_box(self.cfg)
+
+    @property
+    def params(self) -> SceneParams2D:
+        """The parameters in force per scene, with realised initial layouts."""
+        if self._params is None:
+            raise RuntimeError("call reset() first")
+        return self._params
+
+    def render(self, scene: int = 0, size: int = 384):
+        """An (H, W, 3) uint8 frame of one scene: water, balls (a colour each) and spoon."""
+        from .render2d import render_scene
+
+        return render_scene(self, scene, size=size)
