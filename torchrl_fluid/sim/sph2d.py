@@ -22,9 +22,11 @@ Method, per substep (``dt`` from the CFL condition, fixed per simulator):
    kinematic viscosity ``nu`` plus an artificial floor ``alpha h c / 8``),
    vorticity confinement (``f = eps N x omega``), gravity; a boundary
    particle gets the exact opposite of the pressure and viscous force it
-   exerts (pressure mirrored: the wall is treated as water at the particle's
-   own pressure), so the water's force and torque on each body is a sum over
-   its boundary particles;
+   exerts (the boundary particle's pressure is the water particle's,
+   extrapolated hydrostatically to where the boundary particle sits, as in
+   Adami et al. 2012, so a body feels the pressure at its surface rather than
+   half a spacing out), so the water's force and torque on each body is a sum
+   over its boundary particles;
 4. balls integrate the water's force and torque, then rigid contacts (walls,
    balls, spoon) as impulses with Coulomb friction; the spoon follows its
    command within Table 9's bounds and stops 3 cells short of every face;
@@ -248,9 +250,9 @@ class SPHSimulator2D:
         self.n_substeps = cfg.num_substeps
         self.dt = cfg.substep_dt
         self.speed_limit = self.h / self.dt
-        # resolution limits: a ball keeps two rings, a spoon wall one layer each side
-        self.min_thickness = 2.0 * self.h
-        self.min_radius = 2.0 * self.h
+        # resolution limits: a ball keeps a ring and a centre, a spoon a layer each side of its centre line
+        self.min_thickness = 1.5 * self.h
+        self.min_radius = 1.5 * self.h
         self._nb = max(self.N, 1)
         L = cfg.boundary_layers
         self.gamma = _bnd.wall_calibration(self.h, L, self.rho0)
@@ -436,8 +438,8 @@ class SPHSimulator2D:
         ci = ti.cast(ti.floor(x * self.nc), ti.i32)
         return ti.max(ti.min(ci, self.nc - 1), 0)
 
-    @ti.kernel
-    def _k_prepare(self):
+    @ti.func
+    def _prepare(self):
         """Boundary particles follow their bodies; counting sort of every live particle into cells."""
         for b, j in ti.ndrange(self.B, self.T - self.BALL0):
             if self.active[b] == 1:
@@ -495,8 +497,8 @@ class SPHSimulator2D:
                 self.cell_fill[b, c] += 1
 
     # ----------------------------------------------------------------- physics
-    @ti.kernel
-    def _k_density(self):
+    @ti.func
+    def _density(self):
         h = self.h
         supp2 = self.support * self.support
         for b, i in ti.ndrange(self.B, self.P):
@@ -538,8 +540,8 @@ class SPHSimulator2D:
                 if not (rho < 2.0 * self.rho0):
                     self.diverged[b] = 3
 
-    @ti.kernel
-    def _k_forces(self, dt: ti.f32):
+    @ti.func
+    def _forces(self, dt):
         h = self.h
         supp2 = self.support * self.support
         eps2 = 0.01 * h * h
@@ -573,7 +575,9 @@ class SPHSimulator2D:
                                 eta += (m / rhok) * (ti.abs(self.vort[b, k]) - oi) * grad
                         else:
                             psi = self.psi[b, k]
-                            acc -= psi * 2.0 * pi * grad
+                            # the boundary particle's pressure: the water's, extrapolated hydrostatically
+                            pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                            acc -= psi * (pi + pb / (rhoi * rhoi)) * grad
                             acc += nu8 * (psi / self.rho0) * visc * grad
                 if want_vort:
                     en = eta.norm()
@@ -607,7 +611,8 @@ class SPHSimulator2D:
                                         grad = cubic_dw(r, h) / r * d
                                         rhoi = self.rho[b, i]
                                         visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
-                                        f += m * psi * 2.0 * self.prs[b, i] / (rhoi * rhoi) * grad
+                                        pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                                        f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
                                         f -= m * nu8 * (psi / self.rho0) * visc * grad
                 self.force[b, slot] = f
         # bodies: one thread per scene
@@ -736,12 +741,14 @@ class SPHSimulator2D:
                 self.bx[b, k] = ti.min(ti.max(self.bx[b, k] + dt * self.bv[b, k], 0.0), 1.0)
                 self.btheta[b, k] = self.btheta[b, k] + dt * self.bomega[b, k]
 
-    @ti.kernel
-    def _k_integrate(self, dt: ti.f32):
+    @ti.func
+    def _integrate(self, dt):
         for b, i in ti.ndrange(self.B, self.P):
             if self.active[b] == 1 and i < self.n_part[b]:
                 xp = self.pos[b, i]
                 v = self.vel[b, i] + dt * self.acc[b, i]
+                if v.norm_sqr() > self.speed_limit * self.speed_limit:
+                    self.diverged[b] = 2  # checked before the safeguards below could hide it
                 xn = xp + dt * v
                 # safeguard: nothing ends inside a body (the boundary particles keep water out
                 # at rest; this catches fast impacts), and nothing leaves the tank
@@ -779,8 +786,6 @@ class SPHSimulator2D:
                     self.diverged[b] = 1
                     xn = xp
                     v = ti.Vector([0.0, 0.0])
-                elif v.norm_sqr() > self.speed_limit * self.speed_limit:
-                    self.diverged[b] = 2
                 self.pos[b, i] = xn
                 self.vel[b, i] = v
         for b in range(self.B):
@@ -799,15 +804,19 @@ class SPHSimulator2D:
                     for c in ti.static(range(3)):
                         self.bcontact[b, k, c] = 0
 
+    @ti.kernel
+    def _k_substep(self, dt: ti.f32):
+        # one launch per substep: each phase below is a parallel loop, run in order
+        self._prepare()
+        self._density()
+        self._forces(dt)
+        self._integrate(dt)
+
     def _substeps(self, n_ctrl: int):
-        dt = self.dt
         for _ in range(n_ctrl):
             self._k_begin()
             for _ in range(self.n_substeps):
-                self._k_prepare()
-                self._k_density()
-                self._k_forces(dt)
-                self._k_integrate(dt)
+                self._k_substep(self.dt)
 
     # ------------------------------------------------------------------ reset
     @ti.kernel
