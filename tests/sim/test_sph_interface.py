@@ -137,8 +137,15 @@ def test_divergence_raises_naming_the_scene(sim):
         sim.step(torch.zeros(3, 3))
 
 
-def test_divergence_flag_freezes_only_that_scene():
-    s = SPHSimulator2D(SPH2DConfig(**CFG, on_divergence="flag"))
+def test_divergence_flag_freezes_only_that_scene(sim):
+    sim.cfg.on_divergence = "flag"  # read at every step; sharing the simulator saves a compile
+    try:
+        _flag_run(sim)
+    finally:
+        sim.cfg.on_divergence = "raise"
+
+
+def _flag_run(s):
     s.reset(params(), generator=torch.Generator().manual_seed(0))
     s.vel[2, 5] = [1e9, 0.0]  # a runaway particle in scene 2
     s.step(torch.zeros(3, 3))

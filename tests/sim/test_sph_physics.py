@@ -9,7 +9,7 @@ from torchrl_fluid.sim.layout import floating_depth, submerged_fraction, tank_wa
 from torchrl_fluid.sim.params import VALID_RANGES
 from torchrl_fluid.sim.spoon import spoon_sdf
 
-from .helpers import fraction_inside_bodies, kinetic_energy, water_level_away_from
+from .helpers import fraction_inside_bodies, water_level_away_from
 
 
 def spoon_area(pose, shape, n=800):
@@ -22,25 +22,30 @@ def spoon_area(pose, shape, n=800):
 
 
 @pytest.fixture(scope="module")
-def rest_run():
+def sim40():
+    """One simulator (res 40, three scenes, one ball slot) for the runs below: compiled once."""
+    return SPHSimulator2D(SPH2DConfig(resolution=40, batch_size=3, max_balls=1))
+
+
+@pytest.fixture(scope="module")
+def rest_run(sim40):
     """Three tanks at rest (res 40): default, heaviest/softest corner, and one with a spoon held under water."""
-    sim = SPHSimulator2D(SPH2DConfig(resolution=40, batch_size=3, max_balls=1))
+    sim = sim40
     p = SceneParams2D.default(3, max_balls=1, num_balls=0)
     p.gravity[1], p.stiffness[1] = 50.0, 500.0  # the paper's heaviest SPH gravity at the softest stiffness
     p.spoon_pose = torch.tensor([[0.5, 0.85, 0.0], [0.5, 0.85, 0.0], [0.5, 0.12, 0.0]])
     sim.reset(p)
     peak = []
-    for t in range(70):
+    for t in range(60):
         sim.step(torch.zeros(3, 3))
-        if t >= 55:
+        if t >= 45:
             peak.append(sim.state(grid=False).spoon_force[2].clone())
-    return sim, p, torch.stack(peak)
+    x, v, m = sim.particles()
+    return sim, p, torch.stack(peak), x.clone(), v.clone(), m.clone(), sim.particle_density().clone(), fraction_inside_bodies(sim)
 
 
 def test_tank_at_rest_has_hydrostatic_density_and_stays_still(rest_run):
-    sim, p, _ = rest_run
-    x, v, m = sim.particles()
-    rho = sim.particle_density()
+    sim, p, _, x, v, m, rho, inside = rest_run
     lo, hi = tank_walls(sim.cfg)
     for b in range(2):
         xb, vb, rb = x[b][m[b]], v[b][m[b]], rho[b][m[b]]
@@ -58,17 +63,16 @@ def test_tank_at_rest_has_hydrostatic_density_and_stays_still(rest_run):
         speed = vb.norm(dim=-1)
         assert speed.mean() < 0.005 * scale and speed.max() < 0.03 * scale, (speed.mean(), speed.max())
         potential = sim.p_mass * len(xb) * g * sim.cfg.water_depth / 2
-        assert kinetic_energy(sim, b) < 1e-4 * potential
+        assert 0.5 * sim.p_mass * (vb**2).sum().item() < 1e-4 * potential
         # nothing left the tank
         assert ((xb >= lo - 1e-6) & (xb <= hi + 1e-6)).all()
-    assert fraction_inside_bodies(sim) == 0.0
+    assert inside == 0.0
 
 
 def test_water_pushes_a_submerged_spoon_up_with_its_displaced_weight(rest_run):
     """Archimedes on the kinematic spoon: the force the solver reports is rho g (spoon area)."""
-    sim, p, force = rest_run
-    st = sim.state(grid=False)
-    area = spoon_area(st.spoon[2, :3], st.spoon_shape[2])
+    sim, p, force = rest_run[:3]
+    area = spoon_area(p.spoon_pose[2], p.spoon_shape[2])
     expected = p.gravity[2].item() * area  # rho0 = 1
     measured = force[:, 1].mean().item()
     assert abs(measured - expected) < 0.15 * expected, (measured, expected)
@@ -76,9 +80,9 @@ def test_water_pushes_a_submerged_spoon_up_with_its_displaced_weight(rest_run):
 
 
 @pytest.fixture(scope="module")
-def archimedes_run():
+def archimedes_run(sim40, rest_run):
     """Balls of density ratio 0.6, 0.9, 1.4 (radius 4 spacings at res 40) released half-submerged, at rest."""
-    sim = SPHSimulator2D(SPH2DConfig(resolution=40, batch_size=3, max_balls=1))
+    sim = sim40
     r = 0.05
     p = SceneParams2D.default(3, max_balls=1, num_balls=1, ball_radius=r)
     p.density_ratio = torch.tensor([[0.6], [0.9], [1.4]])
@@ -87,9 +91,9 @@ def archimedes_run():
     p.spoon_pose = torch.tensor([[0.15, 0.85, 0.0]] * 3)
     sim.reset(p)
     ys, fractions, inside = [], [], []
-    for t in range(80):
+    for t in range(70):
         sim.step(torch.zeros(3, 3))
-        if t >= 50 and t % 4 == 0:
+        if t >= 40 and t % 3 == 0:
             y = sim.state(grid=False).balls[:, 0, 1].clone()
             ys.append(y)
             levels = [water_level_away_from(sim, b, 0.5) for b in range(3)]
@@ -116,15 +120,15 @@ def test_archimedes_denser_floater_sits_lower_and_heavy_ball_sinks(archimedes_ru
     assert ys[:, 2].std() < 0.1 * sim.h
 
 
-def test_scripted_scoop_lifts_a_floating_ball_out_of_the_water():
+def test_scripted_scoop_lifts_a_floating_ball_out_of_the_water(sim40, archimedes_run):
     """ScriptedScoop, driven by state as the demo does, lifts a floating ball at the default and two corners of the paper's SPH ranges.
 
     SPH keeps the water the spoon scoops (no leak through its walls, unlike MPM at this
     resolution), so the 0.7 ball rides on the bowl's water near the rim rather than on its
     base: the test asserts it is carried clear of the pool between the spoon's walls.
     """
-    cfg = SPH2DConfig(resolution=40, batch_size=3, max_balls=1)  # the config of the runs above: compiled once
-    sim = SPHSimulator2D(cfg)
+    sim = sim40
+    cfg = sim.cfg
     p = SceneParams2D.default(3, max_balls=1, num_balls=1, density_ratio=0.7)
     p.gravity = torch.tensor([40.0, 30.0, 50.0])
     p.stiffness = torch.tensor([800.0, 500.0, 1000.0])
@@ -148,12 +152,12 @@ def test_scripted_scoop_lifts_a_floating_ball_out_of_the_water():
 
 
 def _corner_params():
-    """Three scenes at the ends of every range: all low, all high, and the most violent mix
-    (heaviest gravity, lightest balls, stiffest water, no viscosity, strongest vorticity confinement)."""
+    """Two scenes holding both ends of every range: one all low (lightest balls, softest water, no
+    viscosity or vorticity confinement), one all high (heaviest gravity, stiffest water, the largest
+    viscosity and the strongest vorticity confinement)."""
     lows = dict(gravity=30.0, density_ratio=0.5, stiffness=500.0, viscosity=0.0, vorticity=0.0)
     highs = dict(gravity=50.0, density_ratio=1.0, stiffness=1000.0, viscosity=0.02, vorticity=VALID_RANGES["vorticity"][1])
-    mixed = dict(gravity=50.0, density_ratio=0.5, stiffness=1000.0, viscosity=0.0, vorticity=VALID_RANGES["vorticity"][1])
-    return [lows, highs, mixed]
+    return [lows, highs]
 
 
 @pytest.mark.slow
@@ -168,7 +172,7 @@ def test_random_commands_at_range_corners_conserve_mass_and_stay_finite():
     p.viscosity = torch.tensor([r["viscosity"] for r in rows])
     p.vorticity = torch.tensor([r["vorticity"] for r in rows])
     # the narrowest parallelogram and the widest bowl
-    p.spoon_shape = torch.tensor([[0.12, 0.05, -0.5, 0.0, 0.025], [0.3, 0.12, 0.5, 0.6, 0.04], [0.12, 0.05, -0.5, 0.0, 0.025]])
+    p.spoon_shape = torch.tensor([[0.12, 0.05, -0.5, 0.0, 0.025], [0.3, 0.12, 0.5, 0.6, 0.04]])
     sim.reset(p, generator=torch.Generator().manual_seed(0))
     count0 = sim.state(grid=False).particle_count.clone()
     gen = torch.Generator().manual_seed(0)

@@ -10,9 +10,11 @@ simulator never seen in training.
 Method, per substep (``dt`` from the CFL condition, fixed per simulator):
 
 1. boundary particles follow their bodies; every particle (water and boundary)
-   is counting-sorted into a uniform grid of cells one kernel support wide,
+   is counting-sorted into a uniform grid of cells one smoothing length wide,
    serially per scene (integer work only, reproducible);
-2. density by summation over the 3x3 neighbouring cells, with the boundary
+2. density by summation over the 5 rows of 5 neighbouring cells (each row one
+   contiguous run of the sorted particles), which also records each particle's
+   neighbour list for the force pass, with the boundary
    particles' volumes ``psi`` (Akinci et al. 2012, :mod:`.sph_boundary`); Tait
    pressure ``p = K/7 ((rho/rho0)^7 - 1)``, clamped at 0 (no tension at the
    free surface), where ``K`` is the scene's ``stiffness``: the same bulk
@@ -263,7 +265,7 @@ class SPHSimulator2D:
         self.BALL0 = self.P + self.NW
         self.SP0 = self.BALL0 + self._nb * self.NBL
         self.T = self.SP0 + self.NS
-        self.nc = n  # neighbour cells per side (one support wide)
+        self.nc = 2 * n  # neighbour cells per side, one smoothing length h wide
         self._vel_lo = [float(v) for v in cfg.spoon_velocity_bounds[0]]
         self._vel_hi = [float(v) for v in cfg.spoon_velocity_bounds[1]]
         self._pos_lo = [float(v) for v in cfg.spoon_position_bounds[0]]
@@ -435,7 +437,7 @@ class SPHSimulator2D:
     # ----------------------------------------------------------- neighbour grid
     @ti.func
     def _cell(self, x):
-        ci = ti.cast(ti.floor(x * self.nc), ti.i32)
+        ci = ti.cast(ti.floor(x * self.nc), ti.i32)  # cell side 1 / nc = h
         return ti.max(ti.min(ci, self.nc - 1), 0)
 
     @ti.func
@@ -510,28 +512,29 @@ class SPHSimulator2D:
                 om = 0.0
                 cnt = 0
                 want_vort = self.vort_eps[b] > 0.0
-                for dj in ti.static(range(-1, 2)):
-                    for di in ti.static(range(-1, 2)):
-                        cx, cy = ci[0] + di, ci[1] + dj
-                        if cx >= 0 and cx < self.nc and cy >= 0 and cy < self.nc:
-                            c = cy * self.nc + cx
-                            for e in range(self.cell_start[b, c], self.cell_start[b, c + 1]):
-                                k = self.entries[b, e]
-                                d = xi - self.pos[b, k]
-                                r2 = d.norm_sqr()
-                                if r2 < supp2:
-                                    r = ti.sqrt(r2)
-                                    w = cubic_w(r, h)
-                                    if k != i and cnt < MAX_NEIGHBOURS:
-                                        self.nbr[b, i, cnt] = k
-                                        cnt += 1
-                                    if k < self.P:
-                                        rho += self.p_mass * w
-                                        if want_vort and r > 1e-9 * h:
-                                            grad = cubic_dw(r, h) / r * d
-                                            om += (self.p_mass / self.rho0) * _cross(grad, self.vel[b, k] - vi)
-                                    else:
-                                        rho += self.psi[b, k] * w
+                x0 = ti.max(ci[0] - 2, 0)
+                x1 = ti.min(ci[0] + 2, self.nc - 1)
+                for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
+                    cy = ci[1] + dj
+                    if cy >= 0 and cy < self.nc:
+                        row = cy * self.nc
+                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
+                            k = self.entries[b, e]
+                            d = xi - self.pos[b, k]
+                            r2 = d.norm_sqr()
+                            if r2 < supp2:
+                                r = ti.sqrt(r2)
+                                w = cubic_w(r, h)
+                                if k != i and cnt < MAX_NEIGHBOURS:
+                                    self.nbr[b, i, cnt] = k
+                                    cnt += 1
+                                if k < self.P:
+                                    rho += self.p_mass * w
+                                    if want_vort and r > 1e-9 * h:
+                                        grad = cubic_dw(r, h) / r * d
+                                        om += (self.p_mass / self.rho0) * _cross(grad, self.vel[b, k] - vi)
+                                else:
+                                    rho += self.psi[b, k] * w
                 self.rho[b, i] = rho
                 self.n_nbr[b, i] = cnt
                 ratio = ti.max(rho / self.rho0, 1.0)
@@ -596,24 +599,25 @@ class SPHSimulator2D:
                 nu8 = 8.0 * self.nu[b]
                 f = ti.Vector([0.0, 0.0])
                 ci = self._cell(xb)
-                for dj in ti.static(range(-1, 2)):
-                    for di in ti.static(range(-1, 2)):
-                        cx, cy = ci[0] + di, ci[1] + dj
-                        if cx >= 0 and cx < self.nc and cy >= 0 and cy < self.nc:
-                            c = cy * self.nc + cx
-                            for e in range(self.cell_start[b, c], self.cell_start[b, c + 1]):
-                                i = self.entries[b, e]
-                                if i < self.P:
-                                    d = self.pos[b, i] - xb
-                                    r2 = d.norm_sqr()
-                                    if r2 < supp2 and r2 > 1e-12 * h * h:
-                                        r = ti.sqrt(r2)
-                                        grad = cubic_dw(r, h) / r * d
-                                        rhoi = self.rho[b, i]
-                                        visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
-                                        pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
-                                        f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
-                                        f -= m * nu8 * (psi / self.rho0) * visc * grad
+                x0 = ti.max(ci[0] - 2, 0)
+                x1 = ti.min(ci[0] + 2, self.nc - 1)
+                for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
+                    cy = ci[1] + dj
+                    if cy >= 0 and cy < self.nc:
+                        row = cy * self.nc
+                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
+                            i = self.entries[b, e]
+                            if i < self.P:
+                                d = self.pos[b, i] - xb
+                                r2 = d.norm_sqr()
+                                if r2 < supp2 and r2 > 1e-12 * h * h:
+                                    r = ti.sqrt(r2)
+                                    grad = cubic_dw(r, h) / r * d
+                                    rhoi = self.rho[b, i]
+                                    visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
+                                    pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                                    f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
+                                    f -= m * nu8 * (psi / self.rho0) * visc * grad
                 self.force[b, slot] = f
         # bodies: one thread per scene
         for t in range(self.B * _SCENE_STRIDE):
@@ -1080,24 +1084,25 @@ class SPHSimulator2D:
     def _k_export_grid(self, out: ti.types.ndarray(dtype=ti.f32, ndim=4)):
         h = self.h
         supp2 = self.support * self.support
-        for b, j, i in ti.ndrange(self.B, self.nc, self.nc):
-            node = ti.Vector([i * self.dx, j * self.dx])
+        for b, j, i in ti.ndrange(self.B, self.n, self.n):
+            node = ti.Vector([i * self.dx, j * self.dx])  # = (2i, 2j) h: cells 2i-2 .. 2i+1 hold its support
             num = ti.Vector([0.0, 0.0])
             den = 0.0
             if self.diverged[b] == 0:
-                for dj in ti.static(range(-1, 1)):
-                    for di in ti.static(range(-1, 1)):
-                        cx, cy = i + di, j + dj
-                        if cx >= 0 and cy >= 0:
-                            c = cy * self.nc + cx
-                            for e in range(self.cell_start[b, c], self.cell_start[b, c + 1]):
-                                k = self.entries[b, e]
-                                if k < self.P:
-                                    r2 = (node - self.pos[b, k]).norm_sqr()
-                                    if r2 < supp2:
-                                        w = cubic_w(ti.sqrt(r2), h) / self.rho[b, k]
-                                        num += w * self.vel[b, k]
-                                        den += w
+                x0 = ti.max(2 * i - 2, 0)
+                x1 = ti.min(2 * i + 1, self.nc - 1)
+                for dj in ti.static(range(-2, 2)):
+                    cy = 2 * j + dj
+                    if cy >= 0 and cy < self.nc:
+                        row = cy * self.nc
+                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
+                            k = self.entries[b, e]
+                            if k < self.P:
+                                r2 = (node - self.pos[b, k]).norm_sqr()
+                                if r2 < supp2:
+                                    w = cubic_w(ti.sqrt(r2), h) / self.rho[b, k]
+                                    num += w * self.vel[b, k]
+                                    den += w
             v = ti.Vector([0.0, 0.0])
             if den > 0.0:
                 v = num / den
