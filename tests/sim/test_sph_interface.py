@@ -231,3 +231,27 @@ def test_render_and_time_step(sim):
     c = sim.cfg.max_stiffness ** 0.5
     assert sim.dt * (c + sim.cfg.reference_speed) <= sim.cfg.cfl * sim.h * (1 + 1e-6)
     assert sim.n_substeps * sim.dt == pytest.approx(sim.cfg.control_dt)
+
+
+def test_viscosity_damps_and_vorticity_confinement_feeds_a_vortex(sim):
+    """The per-scene viscosity and vorticity confinement act: the same vortex loses more energy at
+    the largest viscosity and keeps more under confinement than in plain water."""
+    p = SceneParams2D.default(3, max_balls=3, num_balls=0)
+    p.viscosity = torch.tensor([0.0, 0.02, 0.0])
+    p.vorticity = torch.tensor([0.0, 0.0, 1.0])
+    p.spoon_pose = torch.tensor([[0.5, 0.85, 0.0]] * 3)
+    sim.reset(p)
+    x, _, m = sim.particles()
+    x0, x1, y0, y1 = sim.pool_box()
+    centre = torch.tensor([(x0 + x1) / 2, (y0 + y1) / 2])
+    rel = x - centre
+    swirl = 4.0 * torch.stack([-rel[..., 1], rel[..., 0]], -1) * torch.exp(-(rel**2).sum(-1, keepdim=True) / 0.02)
+    vel = sim.vel.to_torch()
+    vel[:, : sim.P] = swirl * m[..., None]
+    sim.vel.from_torch(vel.contiguous())
+    for _ in range(10):
+        sim.step(torch.zeros(3, 3))
+    _, v, m = sim.particles()
+    ke = [(v[b][m[b]] ** 2).sum().item() for b in range(3)]
+    assert ke[1] < 0.9 * ke[0], ke
+    assert ke[2] > 1.1 * ke[0], ke
