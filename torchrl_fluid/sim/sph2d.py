@@ -1,0 +1,1013 @@
+"""Batched 2D weakly compressible SPH water (Becker & Teschner 2007) with coupled balls and the spoon.
+
+A drop-in for :class:`~torchrl_fluid.sim.mpm2d.MPMSimulator2D`: the same scenes
+(unit-square tank, up to ``max_balls`` rigid discs, the kinematic spoon driven
+by acceleration commands), the same :class:`SceneParams2D`, the same
+:class:`SimState2D` out and the same batched interface, so every 2D benchmark
+can run on either solver. The paper uses it for zero-shot transfer to a
+simulator never seen in training.
+
+Method, per substep (``dt`` from the CFL condition, fixed per simulator):
+
+1. boundary particles follow their bodies; every particle (water and boundary)
+   is counting-sorted into a uniform grid of cells one smoothing length wide,
+   serially per scene (integer work only, reproducible);
+2. density by summation over the 5 rows of 5 neighbouring cells (each row one
+   contiguous run of the sorted particles), which also records each particle's
+   neighbour list for the force pass, with the boundary
+   particles' volumes ``psi`` (Akinci et al. 2012, :mod:`.sph_boundary`); Tait
+   pressure ``p = K/7 ((rho/rho0)^7 - 1)``, clamped at 0 (no tension at the
+   free surface), where ``K`` is the scene's ``stiffness``: the same bulk
+   modulus, so the same sound speed ``c = sqrt(K / rho0)`` and compressibility,
+   as MPM's ``p = K (1 - J)``;
+3. forces: symmetric pressure gradient, laminar viscosity (Monaghan 2005,
+   kinematic viscosity ``nu`` plus an artificial floor ``alpha h c / 8``),
+   vorticity confinement (``f = eps N x omega``), gravity; a boundary
+   particle gets the exact opposite of the pressure and viscous force it
+   exerts (the boundary particle's pressure is the water particle's,
+   extrapolated hydrostatically to where the boundary particle sits, as in
+   Adami et al. 2012, so a body feels the pressure at its surface rather than
+   half a spacing out), so the water's force and torque on each body is a sum
+   over its boundary particles;
+4. balls integrate the water's force and torque, then rigid contacts (walls,
+   balls, spoon) as impulses with Coulomb friction; the spoon follows its
+   command within Table 9's bounds and stops 3 cells short of every face;
+5. water moves (symplectic Euler); a particle that ended inside a body is
+   projected to its surface (a safeguard for fast impacts), and kept in the tank;
+   the water is renumbered in cell order, so the next gathers walk memory in order
+   (particle indices carry no identity across steps).
+
+Every heavy loop is a gather (each particle writes only itself), so kernels run
+parallel over (scene, particle) without float atomics on any backend; the cell
+sort and the bodies run one thread per scene.
+"""
+
+
+import math
+from dataclasses import dataclass, asdict
+
+import taichi as ti
+import torch
+
+from .params import SceneParams2D, VALID_RANGES
+from .runtime import ensure_taichi
+from .spoon import balls_in_spoon
+from .state import SimState2D, SimulationDiverged
+from . import layout as _layout
+from . import sph_boundary as _bnd
+from .sph_kernels import cubic_dw, cubic_w
+from .sph_rigid import RigidBodies2D, _cross, _is_finite, _perp, _rotate
+from .mpm2d import TABLE9_ACCELERATION_BOUNDS, TABLE9_POSITION_BOUNDS, TABLE9_VELOCITY_BOUNDS
+
+RESOLUTION_RANGE = (32, 1024)
+MAX_NEIGHBOURS = 48  # per water particle; ~13 at rest, ~26 at twice the rest density (divergence)
+_SCENE_STRIDE = 512  # loop iterations per scene in per-scene loops (spreads scenes over CPU threads)
+EOS_EXPONENT = 7.0
+
+# The paper's ranges for its SPH test scenes (Table 6).
+PAPER_SPH_RANGES = {"gravity": (30.0, 50.0), "density_ratio": (0.5, 1.0)}
+
+SPH_DIVERGENCE_REASONS = {
+    1: "non-finite particle state",
+    2: "particle speed above h/dt (a particle moved more than a smoothing length in one substep)",
+    3: "density above twice the rest density (extreme compression)",
+    4: "non-finite or runaway ball velocity",
+}
+
+
+@dataclass
+class SPH2DConfig:
+    """What fixes a 2D SPH simulator's fields and kernels (all else is per-scene, see SceneParams2D).
+
+    Attributes:
+        resolution: cells per side of the unit tank, as for MPM: the particle
+            spacing is ``1 / (2 resolution)`` (the same lattice, so the same
+            particle count, as MPM at this resolution), the smoothing length
+            one spacing, and the neighbour grid and ``grid_velocity`` have
+            ``resolution`` cells per side. 216 gives the paper's ~54K particles.
+        batch_size, max_balls, water_depth, control_dt: as for MPM.
+        particles_per_cell: fixed at 2 (the kernel support is one cell).
+        cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(max_stiffness)``.
+        max_stiffness, max_gravity, max_viscosity: the largest values a scene
+            may use; the substep count is sized for them.
+        viscosity, vorticity: defaults for scenes whose SceneParams2D leave
+            ``viscosity`` / ``vorticity`` at None.
+        artificial_viscosity: alpha of the viscosity floor ``alpha h c / 8``
+            added to every scene's viscosity (keeps WCSPH stable at nu = 0).
+        boundary_layers: boundary-particle layers per surface.
+        spoon_*_bounds, restitution, friction, arch, on_divergence,
+        boundary_cells: as for MPM (``boundary_cells`` places the tank's faces
+            where MPM has them, see :func:`layout.tank_walls`).
+    """
+
+    resolution: int = 128
+    batch_size: int = 1
+    max_balls: int = 6
+    water_depth: float = 0.3
+    particles_per_cell: int = 2
+    control_dt: float = 0.012
+    cfl: float = 0.4
+    max_stiffness: float = 1000.0
+    max_gravity: float = 100.0
+    max_viscosity: float = 0.02
+    viscosity: float = 0.004
+    vorticity: float = 0.0
+    artificial_viscosity: float = 0.05
+    boundary_layers: int = 2
+    spoon_position_bounds: tuple = TABLE9_POSITION_BOUNDS
+    spoon_velocity_bounds: tuple = TABLE9_VELOCITY_BOUNDS
+    spoon_acceleration_bounds: tuple = TABLE9_ACCELERATION_BOUNDS
+    restitution: float = 0.1
+    friction: float = 0.5
+    arch: str = "cpu"
+    on_divergence: str = "raise"
+    boundary_cells: int = 3
+
+    def validate(self) -> "SPH2DConfig":
+        def need(cond, msg):
+            if not cond:
+                raise ValueError(msg)
+
+        lo, hi = RESOLUTION_RANGE
+        need(isinstance(self.resolution, int) and lo <= self.resolution <= hi,
+             f"resolution must be an int in [{lo}, {hi}] (216 gives ~54K particles); got {self.resolution!r}")
+        need(isinstance(self.batch_size, int) and self.batch_size >= 1, f"batch_size must be an int >= 1; got {self.batch_size!r}")
+        need(isinstance(self.max_balls, int) and 0 <= self.max_balls <= 32, f"max_balls must be an int in [0, 32]; got {self.max_balls!r}")
+        need(0.0 <= self.water_depth <= 0.8, f"water_depth must lie in [0, 0.8] (0 is an empty tank); got {self.water_depth}")
+        need(self.particles_per_cell == 2, f"particles_per_cell must be 2 for SPH (kernel support = one cell); got {self.particles_per_cell!r}")
+        need(0.0 < self.control_dt <= 0.1, f"control_dt must lie in (0, 0.1] seconds; got {self.control_dt}")
+        need(0.05 <= self.cfl <= 0.8, f"cfl must lie in [0.05, 0.8]; got {self.cfl}")
+        s_lo, s_hi = VALID_RANGES["stiffness"]
+        need(s_lo <= self.max_stiffness <= s_hi, f"max_stiffness must lie in [{s_lo}, {s_hi}]; got {self.max_stiffness}")
+        g_lo, g_hi = VALID_RANGES["gravity"]
+        need(0.0 < self.max_gravity <= g_hi, f"max_gravity must lie in (0, {g_hi}]; got {self.max_gravity}")
+        v_lo, v_hi = VALID_RANGES["viscosity"]
+        need(v_lo <= self.max_viscosity <= v_hi, f"max_viscosity must lie in [{v_lo}, {v_hi}]; got {self.max_viscosity}")
+        need(v_lo <= self.viscosity <= self.max_viscosity, f"viscosity must lie in [0, max_viscosity={self.max_viscosity}]; got {self.viscosity}")
+        o_lo, o_hi = VALID_RANGES["vorticity"]
+        need(o_lo <= self.vorticity <= o_hi, f"vorticity must lie in [{o_lo}, {o_hi}]; got {self.vorticity}")
+        need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
+        need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
+             f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
+        for name in ("spoon_position_bounds", "spoon_velocity_bounds", "spoon_acceleration_bounds"):
+            b = getattr(self, name)
+            ok = len(b) == 2 and all(len(x) == 3 for x in b) and all(l <= h for l, h in zip(*b))
+            need(ok, f"{name} must be ((lo_x, lo_y, lo_angle), (hi_x, hi_y, hi_angle)) with lo <= hi; got {b!r}")
+        need(0.0 <= self.restitution <= 1.0, f"restitution must lie in [0, 1]; got {self.restitution}")
+        need(0.0 <= self.friction <= 2.0, f"friction must lie in [0, 2]; got {self.friction}")
+        need(self.on_divergence in ("raise", "flag"), f"on_divergence must be 'raise' or 'flag'; got {self.on_divergence!r}")
+        need(isinstance(self.boundary_cells, int) and 2 <= self.boundary_cells <= 8,
+             f"boundary_cells must be an int in [2, 8]; got {self.boundary_cells!r}")
+        return self
+
+    @property
+    def dx(self) -> float:
+        return 1.0 / self.resolution
+
+    @property
+    def spacing(self) -> float:
+        """Particle spacing = smoothing length h."""
+        return 1.0 / (self.resolution * self.particles_per_cell)
+
+    @property
+    def reference_speed(self) -> float:
+        """Largest material speed the time step allows for: the spoon's bound plus free-fall headroom."""
+        vmax = max(abs(v) for v in self.spoon_velocity_bounds[0][:2] + self.spoon_velocity_bounds[1][:2])
+        return vmax + 2.0
+
+    def effective_viscosity(self, viscosity: float, stiffness: float) -> float:
+        """nu + alpha h c / 8: the kinematic viscosity the kernels apply."""
+        return viscosity + self.artificial_viscosity * self.spacing * math.sqrt(stiffness) / 8.0
+
+    @property
+    def num_substeps(self) -> int:
+        """Substeps per control step: CFL (sound), force (gravity) and viscous limits at the config's maxima."""
+        h = self.spacing
+        c = math.sqrt(self.max_stiffness)
+        dt_sound = self.cfl * h / (c + self.reference_speed)
+        dt_force = 0.25 * math.sqrt(h / self.max_gravity)
+        dt_visc = 0.125 * h * h / max(self.effective_viscosity(self.max_viscosity, self.max_stiffness), 1e-12)
+        return max(1, math.ceil(self.control_dt / min(dt_sound, dt_force, dt_visc) - 1e-9))
+
+    @property
+    def substep_dt(self) -> float:
+        return self.control_dt / self.num_substeps
+
+
+@ti.data_oriented
+class SPHSimulator2D(RigidBodies2D):
+    """B scenes of 2D WCSPH water, balls and a spoon, stepped together.
+
+    Typical use::
+
+        sim = SPHSimulator2D(SPH2DConfig(resolution=96, batch_size=8))
+        sim.reset(SceneParams2D.sample(8, ranges=PAPER_SPH_RANGES))
+        for _ in range(150):
+            sim.step(torch.zeros(8, 3))          # spoon accelerations (x, y, angle)
+        state = sim.state()                       # torch tensors, see SimState2D
+
+    Args:
+        config: an :class:`SPH2DConfig` (or keyword overrides of it).
+    """
+
+    def __init__(self, config: SPH2DConfig | None = None, **overrides):
+        cfg = config if config is not None else SPH2DConfig()
+        if overrides:
+            cfg = SPH2DConfig(**{**asdict(cfg), **overrides})
+        self.cfg = cfg.validate()
+        self.runtime = ensure_taichi(cfg.arch)
+        n = cfg.resolution
+        self.B, self.N, self.n = cfg.batch_size, cfg.max_balls, n
+        self.dx = 1.0 / n
+        self.h = cfg.spacing
+        self.support = 2.0 * self.h
+        self.rho0 = 1.0
+        self.wall_lo, self.wall_hi = _layout.tank_walls(cfg)
+        self.p_mass = _bnd.particle_mass(self.h, self.rho0)
+        self.P = _layout.max_particles(cfg)
+        self.n_substeps = cfg.num_substeps
+        self.dt = cfg.substep_dt
+        self.speed_limit = self.h / self.dt
+        # resolution limits: a ball keeps a ring and a centre, a spoon a layer each side of its centre line
+        self.min_thickness = 1.5 * self.h
+        self.min_radius = 1.5 * self.h
+        self._nb = max(self.N, 1)
+        L = cfg.boundary_layers
+        self.gamma = _bnd.wall_calibration(self.h, L, self.rho0)
+        walls = _bnd.wall_points(self.wall_lo, self.wall_hi, self.h, L)
+        self.NW = int(walls.shape[0])
+        self.NBL = _bnd.ball_capacity(self.h, L)
+        self.NS = _bnd.spoon_capacity(self.h, L)
+        self.BALL0 = self.P + self.NW
+        self.SP0 = self.BALL0 + self._nb * self.NBL
+        self.T = self.SP0 + self.NS
+        self.nc = 2 * n  # neighbour cells per side, one smoothing length h wide
+        self._vel_lo = [float(v) for v in cfg.spoon_velocity_bounds[0]]
+        self._vel_hi = [float(v) for v in cfg.spoon_velocity_bounds[1]]
+        self._pos_lo = [float(v) for v in cfg.spoon_position_bounds[0]]
+        self._pos_hi = [float(v) for v in cfg.spoon_position_bounds[1]]
+        self._alloc()
+        self._k_init_walls(walls.contiguous(), _bnd.psi_of(walls, self.h, self.rho0, self.gamma).contiguous())
+        self._ball_cache: dict[float, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._params: SceneParams2D | None = None
+        self._has_reset = False
+
+    # ------------------------------------------------------------------ fields
+    def _alloc(self):
+        B, P, T, Nb, nc = self.B, self.P, self.T, self._nb, self.nc
+        f32 = ti.f32
+        self.pos = ti.Vector.field(2, f32, shape=(B, T))  # water [0, P), walls, balls, spoon
+        self.vel = ti.Vector.field(2, f32, shape=(B, T))
+        self.local = ti.Vector.field(2, f32, shape=(B, T))  # body-frame offset of a boundary particle
+        self.live = ti.field(ti.i32, shape=(B, T))
+        self.psi = ti.field(f32, shape=(B, T))
+        self.force = ti.Vector.field(2, f32, shape=(B, T))  # water's force on a boundary particle
+        self.rho = ti.field(f32, shape=(B, P))
+        self.prs = ti.field(f32, shape=(B, P))
+        self.vort = ti.field(f32, shape=(B, P))
+        self.acc = ti.Vector.field(2, f32, shape=(B, P))
+        self.tmp_pos = ti.Vector.field(2, f32, shape=(B, P))  # scratch of the cell-order renumbering
+        self.tmp_vel = ti.Vector.field(2, f32, shape=(B, P))
+        self.tmp_rho = ti.field(f32, shape=(B, P))
+        self.nbr = ti.field(ti.i32, shape=(B, P, MAX_NEIGHBOURS))  # neighbour lists of the density pass
+        self.n_nbr = ti.field(ti.i32, shape=(B, P))
+        self.cell_of = ti.field(ti.i32, shape=(B, T))
+        self.entries = ti.field(ti.i32, shape=(B, T))
+        self.cell_start = ti.field(ti.i32, shape=(B, nc * nc + 1))
+        self.cell_fill = ti.field(ti.i32, shape=(B, nc * nc))
+        self.n_part = ti.field(ti.i32, shape=B)
+        self.active = ti.field(ti.i32, shape=B)
+        self.diverged = ti.field(ti.i32, shape=B)
+        self.time = ti.field(ti.f64, shape=B)
+        self.gravity = ti.field(f32, shape=B)
+        self.eos_b = ti.field(f32, shape=B)  # Tait constant stiffness / 7
+        self.nu = ti.field(f32, shape=B)  # effective kinematic viscosity
+        self.vort_eps = ti.field(f32, shape=B)
+        # balls
+        self.bx = ti.Vector.field(2, f32, shape=(B, Nb))
+        self.bv = ti.Vector.field(2, f32, shape=(B, Nb))
+        self.btheta = ti.field(f32, shape=(B, Nb))
+        self.bomega = ti.field(f32, shape=(B, Nb))
+        self.br = ti.field(f32, shape=(B, Nb))
+        self.bmass = ti.field(f32, shape=(B, Nb))
+        self.bactive = ti.field(ti.i32, shape=(B, Nb))
+        self.bcount = ti.field(ti.i32, shape=(B, Nb))
+        self.bimpulse = ti.Vector.field(2, f32, shape=(B, Nb))
+        self.bcontact = ti.field(ti.i32, shape=(B, Nb, 3))
+        # spoon
+        self.s_pose = ti.Vector.field(3, f32, shape=B)
+        self.s_vel = ti.Vector.field(3, f32, shape=B)
+        self.s_cmd = ti.Vector.field(3, f32, shape=B)
+        self.s_shape = ti.Vector.field(5, f32, shape=B)
+        self.s_aabb = ti.Vector.field(4, f32, shape=B)
+        self.s_count = ti.field(ti.i32, shape=B)
+        self.s_impulse = ti.Vector.field(3, f32, shape=B)
+
+    @ti.kernel
+    def _k_init_walls(self, pts: ti.types.ndarray(dtype=ti.f32, ndim=2), psi: ti.types.ndarray(dtype=ti.f32, ndim=1)):
+        for b, j in ti.ndrange(self.B, self.T):
+            self.live[b, j] = 0
+            self.pos[b, j] = ti.Vector([0.5, 0.5])
+            self.vel[b, j] = ti.Vector([0.0, 0.0])
+            self.force[b, j] = ti.Vector([0.0, 0.0])
+            if j >= self.P and j < self.BALL0:
+                w = j - self.P
+                self.pos[b, j] = ti.Vector([pts[w, 0], pts[w, 1]])
+                self.psi[b, j] = psi[w]
+                self.live[b, j] = 1
+
+    # ----------------------------------------------------------- neighbour grid
+    @ti.func
+    def _cell(self, x):
+        ci = ti.cast(ti.floor(x * self.nc), ti.i32)  # cell side 1 / nc = h
+        return ti.max(ti.min(ci, self.nc - 1), 0)
+
+    @ti.func
+    def _prepare(self):
+        """Boundary particles follow their bodies; counting sort of every live particle into cells."""
+        for b, j in ti.ndrange(self.B, self.T - self.BALL0):
+            if self.active[b] == 1:
+                slot = self.BALL0 + j
+                if slot < self.SP0:
+                    k = j // self.NBL
+                    if self.live[b, slot] == 1:
+                        c, s = ti.cos(self.btheta[b, k]), ti.sin(self.btheta[b, k])
+                        r = _rotate(self.local[b, slot], c, s)
+                        self.pos[b, slot] = self.bx[b, k] + r
+                        self.vel[b, slot] = self.bv[b, k] + self.bomega[b, k] * _perp(r)
+                elif self.live[b, slot] == 1:
+                    pose = self.s_pose[b]
+                    c, s = ti.cos(pose[2]), ti.sin(pose[2])
+                    pw = ti.Vector([pose[0], pose[1]]) + _rotate(self.local[b, slot], c, s)
+                    self.pos[b, slot] = pw
+                    self.vel[b, slot] = self._spoon_point_velocity(b, pw)
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            if self.active[b] == 1:
+                self._sort_scene(b)
+
+    @ti.kernel
+    def _k_sort(self):
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            self._sort_scene(b)
+
+    @ti.func
+    def _sort_scene(self, b):
+        ncell = self.nc * self.nc
+        for c in range(ncell):
+            self.cell_fill[b, c] = 0
+        for k in range(self.T):
+            self.cell_of[b, k] = -1
+            if (k < self.P and k < self.n_part[b]) or (k >= self.P and self.live[b, k] == 1):
+                ci = self._cell(self.pos[b, k])
+                c = ci[1] * self.nc + ci[0]
+                self.cell_of[b, k] = c
+                self.cell_fill[b, c] += 1
+        run = 0
+        for c in range(ncell):
+            self.cell_start[b, c] = run
+            run += self.cell_fill[b, c]
+            self.cell_fill[b, c] = self.cell_start[b, c]
+        self.cell_start[b, ncell] = run
+        for k in range(self.T):
+            c = self.cell_of[b, k]
+            if c >= 0:
+                self.entries[b, self.cell_fill[b, c]] = k
+                self.cell_fill[b, c] += 1
+
+    # ----------------------------------------------------------------- physics
+    @ti.func
+    def _density(self):
+        h = self.h
+        supp2 = self.support * self.support
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.active[b] == 1 and i < self.n_part[b]:
+                xi = self.pos[b, i]
+                vi = self.vel[b, i]
+                ci = self._cell(xi)
+                rho = 0.0
+                om = 0.0
+                cnt = 0
+                want_vort = self.vort_eps[b] > 0.0
+                x0 = ti.max(ci[0] - 2, 0)
+                x1 = ti.min(ci[0] + 2, self.nc - 1)
+                for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
+                    cy = ci[1] + dj
+                    if cy >= 0 and cy < self.nc:
+                        row = cy * self.nc
+                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
+                            k = self.entries[b, e]
+                            d = xi - self.pos[b, k]
+                            r2 = d.norm_sqr()
+                            if r2 < supp2:
+                                r = ti.sqrt(r2)
+                                w = cubic_w(r, h)
+                                if k != i and cnt < MAX_NEIGHBOURS:
+                                    self.nbr[b, i, cnt] = k
+                                    cnt += 1
+                                if k < self.P:
+                                    rho += self.p_mass * w
+                                    if want_vort and r > 1e-9 * h:
+                                        grad = cubic_dw(r, h) / r * d
+                                        om += (self.p_mass / self.rho0) * _cross(grad, self.vel[b, k] - vi)
+                                else:
+                                    rho += self.psi[b, k] * w
+                self.rho[b, i] = rho
+                self.n_nbr[b, i] = cnt
+                ratio = ti.max(rho / self.rho0, 1.0)
+                self.prs[b, i] = self.eos_b[b] * (ratio ** EOS_EXPONENT - 1.0)
+                self.vort[b, i] = om
+                if not (rho < 2.0 * self.rho0):
+                    self.diverged[b] = 3
+
+    @ti.func
+    def _forces(self, dt):
+        h = self.h
+        supp2 = self.support * self.support
+        eps2 = 0.01 * h * h
+        m = self.p_mass
+        # water: pressure, viscosity, vorticity confinement (gathers)
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.active[b] == 1 and i < self.n_part[b]:
+                xi = self.pos[b, i]
+                vi = self.vel[b, i]
+                rhoi = self.rho[b, i]
+                pi = self.prs[b, i] / (rhoi * rhoi)
+                nu8 = 8.0 * self.nu[b]
+                oi = ti.abs(self.vort[b, i])
+                want_vort = self.vort_eps[b] > 0.0
+                acc = ti.Vector([0.0, -self.gravity[b]])
+                eta = ti.Vector([0.0, 0.0])
+                for q in range(self.n_nbr[b, i]):
+                    k = self.nbr[b, i, q]
+                    d = xi - self.pos[b, k]
+                    r2 = d.norm_sqr()
+                    if r2 > 1e-12 * h * h:
+                        r = ti.sqrt(r2)
+                        grad = cubic_dw(r, h) / r * d
+                        vij = vi - self.vel[b, k]
+                        visc = vij.dot(d) / (r2 + eps2)
+                        if k < self.P:
+                            rhok = self.rho[b, k]
+                            acc -= m * (pi + self.prs[b, k] / (rhok * rhok)) * grad
+                            acc += nu8 * (m / rhok) * visc * grad
+                            if want_vort:
+                                eta += (m / rhok) * (ti.abs(self.vort[b, k]) - oi) * grad
+                        else:
+                            psi = self.psi[b, k]
+                            # the boundary particle's pressure: the water's, extrapolated hydrostatically
+                            pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                            acc -= psi * (pi + pb / (rhoi * rhoi)) * grad
+                            acc += nu8 * (psi / self.rho0) * visc * grad
+                if want_vort:
+                    en = eta.norm()
+                    if en > 1e-9:
+                        nrm = eta / en
+                        om = self.vort[b, i]
+                        acc += self.vort_eps[b] * ti.Vector([nrm[1] * om, -nrm[0] * om])
+                self.acc[b, i] = acc
+        # boundary particles of balls and spoon: the opposite of what they do to the water
+        for b, j in ti.ndrange(self.B, self.T - self.BALL0):
+            slot = self.BALL0 + j
+            if self.active[b] == 1 and self.live[b, slot] == 1:
+                xb = self.pos[b, slot]
+                vb = self.vel[b, slot]
+                psi = self.psi[b, slot]
+                nu8 = 8.0 * self.nu[b]
+                f = ti.Vector([0.0, 0.0])
+                ci = self._cell(xb)
+                x0 = ti.max(ci[0] - 2, 0)
+                x1 = ti.min(ci[0] + 2, self.nc - 1)
+                for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
+                    cy = ci[1] + dj
+                    if cy >= 0 and cy < self.nc:
+                        row = cy * self.nc
+                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
+                            i = self.entries[b, e]
+                            if i < self.P:
+                                d = self.pos[b, i] - xb
+                                r2 = d.norm_sqr()
+                                if r2 < supp2 and r2 > 1e-12 * h * h:
+                                    r = ti.sqrt(r2)
+                                    grad = cubic_dw(r, h) / r * d
+                                    rhoi = self.rho[b, i]
+                                    visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
+                                    pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                                    f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
+                                    f -= m * nu8 * (psi / self.rho0) * visc * grad
+                self.force[b, slot] = f
+        # bodies: one thread per scene
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            if self.active[b] == 1:
+                self._bodies(b, dt)
+
+    @ti.func
+    def _bodies(self, b, dt):
+        g = ti.Vector([0.0, -self.gravity[b]])
+        for k in range(self.N):
+            if self.bactive[b, k] == 1:
+                c = self.bx[b, k]
+                f = ti.Vector([0.0, 0.0])
+                tau = 0.0
+                base = self.BALL0 + k * self.NBL
+                for j in range(self.bcount[b, k]):
+                    fj = self.force[b, base + j]
+                    f += fj
+                    tau += _cross(self.pos[b, base + j] - c, fj)
+                m = self.bmass[b, k]
+                r = self.br[b, k]
+                self.bimpulse[b, k] = self.bimpulse[b, k] + dt * f
+                self.bv[b, k] = self.bv[b, k] + dt * (f / m + g)
+                self.bomega[b, k] = self.bomega[b, k] + dt * tau / (0.5 * m * r * r)
+        self._rigid_step(b, dt)
+        pose = self.s_pose[b]
+        o = ti.Vector([pose[0], pose[1]])
+        fs = ti.Vector([0.0, 0.0])
+        ts = 0.0
+        for j in range(self.s_count[b]):
+            fj = self.force[b, self.SP0 + j]
+            fs += fj
+            ts += _cross(self.pos[b, self.SP0 + j] - o, fj)
+        self.s_impulse[b] = self.s_impulse[b] + dt * ti.Vector([fs[0], fs[1], ts])
+        self._spoon_kinematics(b, dt)
+
+    @ti.func
+    def _integrate(self, dt):
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.active[b] == 1 and i < self.n_part[b]:
+                xp = self.pos[b, i]
+                v = self.vel[b, i] + dt * self.acc[b, i]
+                if v.norm_sqr() > self.speed_limit * self.speed_limit:
+                    self.diverged[b] = 2  # checked before the safeguards below could hide it
+                xn = xp + dt * v
+                # safeguard: nothing ends inside a body (the boundary particles keep water out
+                # at rest; this catches fast impacts), and nothing leaves the tank
+                for k in range(self.N):
+                    if self.bactive[b, k] == 1:
+                        d = xn - self.bx[b, k]
+                        r = self.br[b, k]
+                        d2 = d.norm_sqr()
+                        if d2 < r * r:
+                            dist = ti.sqrt(d2)
+                            nrm = ti.Vector([0.0, 1.0])
+                            if dist > 1e-9:
+                                nrm = d / dist
+                            xn = self.bx[b, k] + nrm * r
+                            vb = self.bv[b, k] + self.bomega[b, k] * _perp(nrm * r)
+                            vn = (v - vb).dot(nrm)
+                            if vn < 0.0:
+                                v -= vn * nrm
+                if self._in_spoon_aabb(b, xn):
+                    phi, nrm = self._spoon_sdf(b, xn)
+                    if phi < 0.0:
+                        xn -= phi * nrm
+                        vn = (v - self._spoon_point_velocity(b, xn)).dot(nrm)
+                        if vn < 0.0:
+                            v -= vn * nrm
+                for a in ti.static(range(2)):
+                    if xn[a] < self.wall_lo:
+                        xn[a] = self.wall_lo
+                        v[a] = ti.max(v[a], 0.0)
+                    if xn[a] > self.wall_hi:
+                        xn[a] = self.wall_hi
+                        v[a] = ti.min(v[a], 0.0)
+                ok = _is_finite(xn[0]) and _is_finite(xn[1]) and _is_finite(v[0]) and _is_finite(v[1])
+                if not ok:
+                    self.diverged[b] = 1
+                    xn = xp
+                    v = ti.Vector([0.0, 0.0])
+                self.pos[b, i] = xn
+                self.vel[b, i] = v
+        for b in range(self.B):
+            if self.active[b] == 1:
+                self.time[b] += dt
+                if self.diverged[b] != 0:
+                    self.active[b] = 0
+        for t in range(self.B * _SCENE_STRIDE):
+            if t % _SCENE_STRIDE != 0:
+                continue
+            b = t // _SCENE_STRIDE
+            if self.active[b] == 1:
+                self._renumber(b)
+
+    @ti.func
+    def _renumber(self, b):
+        """Renumber the water in the cell order of this substep's sort, so neighbours sit close in memory.
+
+        Particle indices carry no identity (nothing outside reads them across steps), and the
+        gathers of the next substep then walk memory almost in order.
+        """
+        j = 0
+        for e in range(self.cell_start[b, self.nc * self.nc]):
+            k = self.entries[b, e]
+            if k < self.P:
+                self.tmp_pos[b, j] = self.pos[b, k]
+                self.tmp_vel[b, j] = self.vel[b, k]
+                self.tmp_rho[b, j] = self.rho[b, k]
+                j += 1
+        for i in range(j):
+            self.pos[b, i] = self.tmp_pos[b, i]
+            self.vel[b, i] = self.tmp_vel[b, i]
+            self.rho[b, i] = self.tmp_rho[b, i]
+
+    @ti.kernel
+    def _k_begin(self):
+        for b in range(self.B):
+            if self.active[b] == 1:
+                self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
+                for k in range(self._nb):
+                    self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
+                    for c in ti.static(range(3)):
+                        self.bcontact[b, k, c] = 0
+
+    @ti.kernel
+    def _k_substep(self, dt: ti.f32):
+        # one launch per substep: each phase below is a parallel loop, run in order
+        self._prepare()
+        self._density()
+        self._forces(dt)
+        self._integrate(dt)
+
+    def _substeps(self, n_ctrl: int):
+        for _ in range(n_ctrl):
+            self._k_begin()
+            for _ in range(self.n_substeps):
+                self._k_substep(self.dt)
+
+    # ------------------------------------------------------------------ reset
+    @ti.kernel
+    def _k_reset(
+        self,
+        ids: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        xp: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        npart: ti.types.ndarray(dtype=ti.i32, ndim=1),
+        scal: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        balls: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        spoon: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        bl: ti.types.ndarray(dtype=ti.f32, ndim=4),
+        bpsi: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        bcnt: ti.types.ndarray(dtype=ti.i32, ndim=2),
+        sl: ti.types.ndarray(dtype=ti.f32, ndim=3),
+        spsi: ti.types.ndarray(dtype=ti.f32, ndim=2),
+        scnt: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    ):
+        for q, p in ti.ndrange(ids.shape[0], self.P):
+            b = ids[q]
+            self.pos[b, p] = ti.Vector([0.5, 0.5])
+            if p < npart[q]:
+                self.pos[b, p] = ti.Vector([xp[q, p, 0], xp[q, p, 1]])
+            self.vel[b, p] = ti.Vector([0.0, 0.0])
+            self.acc[b, p] = ti.Vector([0.0, 0.0])
+            self.rho[b, p] = self.rho0
+            self.prs[b, p] = 0.0
+            self.vort[b, p] = 0.0
+        for q, j in ti.ndrange(ids.shape[0], self.T - self.BALL0):
+            b = ids[q]
+            slot = self.BALL0 + j
+            self.live[b, slot] = 0
+            self.force[b, slot] = ti.Vector([0.0, 0.0])
+            self.vel[b, slot] = ti.Vector([0.0, 0.0])
+            if slot < self.SP0:
+                k = j // self.NBL
+                jj = j - k * self.NBL
+                if jj < bcnt[q, k]:
+                    self.live[b, slot] = 1
+                    self.local[b, slot] = ti.Vector([bl[q, k, jj, 0], bl[q, k, jj, 1]])
+                    self.psi[b, slot] = bpsi[q, k, jj]
+                    self.pos[b, slot] = ti.Vector([balls[q, k, 0], balls[q, k, 1]]) + self.local[b, slot]
+            else:
+                jj = slot - self.SP0
+                if jj < scnt[q]:
+                    self.live[b, slot] = 1
+                    self.local[b, slot] = ti.Vector([sl[q, jj, 0], sl[q, jj, 1]])
+                    self.psi[b, slot] = spsi[q, jj]
+        for q in range(ids.shape[0]):
+            b = ids[q]
+            self.n_part[b] = npart[q]
+            self.gravity[b] = scal[q, 0]
+            self.eos_b[b] = scal[q, 1]
+            self.nu[b] = scal[q, 2]
+            self.vort_eps[b] = scal[q, 3]
+            self.time[b] = 0.0
+            self.active[b] = 1
+            self.diverged[b] = 0
+            for k in range(self._nb):
+                self.bx[b, k] = ti.Vector([balls[q, k, 0], balls[q, k, 1]])
+                self.br[b, k] = balls[q, k, 2]
+                self.bmass[b, k] = balls[q, k, 3]
+                self.bactive[b, k] = ti.cast(balls[q, k, 4], ti.i32)
+                self.bcount[b, k] = bcnt[q, k]
+                self.bv[b, k] = ti.Vector([0.0, 0.0])
+                self.btheta[b, k] = 0.0
+                self.bomega[b, k] = 0.0
+                self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
+                for c in ti.static(range(3)):
+                    self.bcontact[b, k, c] = 0
+            self.s_pose[b] = ti.Vector([spoon[q, 0], spoon[q, 1], spoon[q, 2]])
+            self.s_vel[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.s_cmd[b] = ti.Vector([0.0, 0.0, 0.0])
+            self.s_shape[b] = ti.Vector([spoon[q, 3], spoon[q, 4], spoon[q, 5], spoon[q, 6], spoon[q, 7]])
+            self.s_count[b] = scnt[q]
+            self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
+            self._update_spoon_aabb(b)
+
+    def _ball_samples(self, radius: float):
+        key = round(float(radius), 7)
+        if key not in self._ball_cache:
+            pts = _bnd.ball_points(key, self.h, self.cfg.boundary_layers)
+            self._ball_cache[key] = (pts, _bnd.psi_of(pts, self.h, self.rho0, self.gamma))
+        return self._ball_cache[key]
+
+    def _boundary_samples(self, params: SceneParams2D, init) -> tuple:
+        n, Nb = params.n, self._nb
+        bl = torch.zeros(n, Nb, self.NBL, 2)
+        bpsi = torch.zeros(n, Nb, self.NBL)
+        bcnt = torch.zeros(n, Nb, dtype=torch.int32)
+        for q in range(n):
+            for k in range(int(params.num_balls[q])):
+                pts, psi = self._ball_samples(float(init.balls[q, k, 2]))
+                bl[q, k, : len(pts)] = pts
+                bpsi[q, k, : len(pts)] = psi
+                bcnt[q, k] = len(pts)
+        sl = torch.zeros(n, self.NS, 2)
+        spsi = torch.zeros(n, self.NS)
+        scnt = torch.zeros(n, dtype=torch.int32)
+        for q in range(n):
+            pts = _bnd.spoon_points(params.spoon_shape[q], self.h, self.cfg.boundary_layers)
+            if len(pts) > self.NS:
+                raise RuntimeError(f"spoon needs {len(pts)} boundary particles, capacity {self.NS}")
+            sl[q, : len(pts)] = pts
+            spsi[q, : len(pts)] = _bnd.psi_of(pts, self.h, self.rho0, self.gamma)
+            scnt[q] = len(pts)
+        return bl, bpsi, bcnt, sl, spsi, scnt
+
+    def _hydrostatic(self, x: torch.Tensor, counts: torch.Tensor, params: SceneParams2D) -> torch.Tensor:
+        """Compress the water lattice row by row so each particle starts at its hydrostatic density."""
+        _, _, y0, y1 = _layout.pool_box(self.cfg)
+        x = x.clone()
+        valid = torch.arange(x.shape[1])[None, :] < counts[:, None]
+        level = torch.where(valid, x[..., 1], torch.full_like(x[..., 1], -1.0)).amax(1) + 0.5 * self.h
+        ratio = (params.gravity / params.stiffness)[:, None]  # g rho0 / K: compression per unit depth
+        z = (x[..., 1] - y0).clamp_min(0.0)
+        depth0 = (level[:, None] - y0)
+        shrink = ratio * (depth0 * z - 0.5 * z * z)  # integral of the compression g (level - y) / K from the floor
+        x[..., 1] = torch.where(valid, x[..., 1] - shrink, x[..., 1])
+        return x
+
+    def reset(self, params: SceneParams2D | None = None, env_ids=None, generator: torch.Generator | None = None) -> None:
+        """Re-initialise some scenes (all by default) with new parameters and layouts.
+
+        Args:
+            params: parameters for the scenes being reset (first dim = their
+                number); ``None`` uses :meth:`SceneParams2D.default`. Its
+                optional ``viscosity`` / ``vorticity`` default to the config's.
+            env_ids: which scenes: ``None`` (all), a bool mask of shape (B,)
+                or a 1-D tensor/list of indices.
+            generator: torch Generator for the drawn ball layout.
+
+        The scenes not named keep their whole state untouched.
+        """
+        ids = self._scene_ids(env_ids)
+        if len(ids) == 0:
+            return
+        if not self._has_reset and len(ids) != self.B:
+            raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
+        if params is None:
+            params = SceneParams2D.default(len(ids), max_balls=self.N, num_balls=min(5, self.N))
+        if not isinstance(params, SceneParams2D):
+            raise ValueError(f"params must be a SceneParams2D; got {type(params).__name__}")
+        if params.n != len(ids):
+            raise ValueError(f"params describe {params.n} scenes but {len(ids)} scenes are being reset")
+        params = params.validate(
+            self.N, min_thickness=self.min_thickness, max_stiffness=self.cfg.max_stiffness,
+            max_gravity=self.cfg.max_gravity, min_radius=self.min_radius,
+        )
+        if params.viscosity is None:
+            params.viscosity = torch.full((params.n,), float(self.cfg.viscosity))
+        if params.vorticity is None:
+            params.vorticity = torch.full((params.n,), float(self.cfg.vorticity))
+        if (params.viscosity > self.cfg.max_viscosity).any():
+            raise ValueError(
+                f"viscosity must be <= the simulator's max_viscosity={self.cfg.max_viscosity} (its time step is sized "
+                f"for it); got {params.viscosity.max().item():.4g}. Build the simulator with a larger max_viscosity."
+            )
+        init = _layout.initial_layout(self.cfg, params, self.P, generator=generator)
+        xp = self._hydrostatic(init.particles, init.num_particles, params)
+        nu = params.viscosity + self.cfg.artificial_viscosity * self.h * params.stiffness.sqrt() / 8.0
+        scal = torch.stack([params.gravity, params.stiffness / EOS_EXPONENT, nu, params.vorticity], -1).float().contiguous()
+        bl, bpsi, bcnt, sl, spsi, scnt = self._boundary_samples(params, init)
+        ids_t = torch.as_tensor(ids, dtype=torch.int32)
+        self._k_reset(
+            ids_t, xp.contiguous(), init.num_particles.int().contiguous(), scal, init.balls.contiguous(),
+            init.spoon.contiguous(), bl.contiguous(), bpsi.contiguous(), bcnt.contiguous(), sl.contiguous(),
+            spsi.contiguous(), scnt.contiguous(),
+        )
+        realised = params.replace(ball_position=init.balls[:, : self.N, :2].clone(), spoon_pose=init.spoon[:, :3].clone())
+        if self._params is None:
+            self._params = realised
+        else:
+            for key, value in realised.to_dict().items():
+                mine = getattr(self._params, key)
+                if mine is None:
+                    mine = torch.zeros((self.B,) + tuple(value.shape[1:]), dtype=value.dtype)
+                    setattr(self._params, key, mine)
+                mine[ids_t.long()] = value
+        self._has_reset = True
+
+    def _scene_ids(self, env_ids) -> list[int]:
+        if env_ids is None:
+            return list(range(self.B))
+        t = torch.as_tensor(env_ids)
+        if t.dtype == torch.bool:
+            t = t.reshape(-1)
+            if t.numel() != self.B:
+                raise ValueError(f"a bool env_ids mask must have {self.B} entries (one per scene); got {t.numel()}")
+            return torch.nonzero(t).flatten().tolist()
+        t = t.reshape(-1).long()
+        if t.numel() and (t.min() < 0 or t.max() >= self.B):
+            raise ValueError(f"env_ids must lie in [0, {self.B - 1}]; got {t.tolist()}")
+        if t.unique().numel() != t.numel():
+            raise ValueError(f"env_ids must not repeat; got {t.tolist()}")
+        return sorted(t.tolist())
+
+    # ------------------------------------------------------------------- step
+    def _check_command(self, command) -> torch.Tensor:
+        if not isinstance(command, torch.Tensor):
+            raise ValueError(f"command must be a torch.Tensor of shape ({self.B}, 3); got {type(command).__name__}")
+        if tuple(command.shape) != (self.B, 3):
+            raise ValueError(f"command must have shape ({self.B}, 3) = (scenes, [ax, ay, a_angle]); got {tuple(command.shape)}")
+        if not command.is_floating_point():
+            raise ValueError(f"command must be a floating-point tensor; got {command.dtype}")
+        command = command.detach().to("cpu", torch.float32)
+        if not torch.isfinite(command).all():
+            bad = torch.nonzero(~torch.isfinite(command).all(-1)).flatten().tolist()
+            raise ValueError(f"command must be finite; scenes {bad} hold NaN or inf")
+        lo = torch.tensor(self.cfg.spoon_acceleration_bounds[0])
+        hi = torch.tensor(self.cfg.spoon_acceleration_bounds[1])
+        return torch.maximum(torch.minimum(command, hi), lo).contiguous()
+
+    def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
+        """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
+
+        Args:
+            command: (B, 3) spoon acceleration (x, y, angle), clipped to
+                ``spoon_acceleration_bounds``; held for the steps.
+            n_steps: control steps to take with this command.
+
+        Raises:
+            ValueError: wrong shape, dtype, or non-finite command.
+            SimulationDiverged: a scene went non-finite or ran away, when
+                ``on_divergence="raise"``.
+        """
+        if not self._has_reset:
+            raise RuntimeError("call reset() before step()")
+        if not isinstance(n_steps, int) or n_steps < 1:
+            raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
+        cmd = self._check_command(command)
+        self.s_cmd.from_torch(cmd)
+        self._substeps(n_steps)
+        self._check_divergence()
+
+    def _check_divergence(self):
+        flags = self.diverged.to_torch()
+        if self.cfg.on_divergence == "raise" and (flags != 0).any():
+            b = int(torch.nonzero(flags).flatten()[0])
+            raise SimulationDiverged(b, SPH_DIVERGENCE_REASONS.get(int(flags[b]), "unknown"), self.scene_parameters(b))
+
+    def scene_parameters(self, b: int) -> dict:
+        """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""
+        p = self._params
+        nb = int(p.num_balls[b])
+        return {
+            "solver": "sph",
+            "resolution": self.n,
+            "gravity": float(p.gravity[b]),
+            "stiffness": float(p.stiffness[b]),
+            "viscosity": float(p.viscosity[b]),
+            "vorticity": float(p.vorticity[b]),
+            "num_balls": nb,
+            "density_ratio": [round(float(x), 4) for x in p.density_ratio[b, :nb]],
+            "ball_radius": [round(float(x), 4) for x in p.ball_radius[b, :nb]],
+            "spoon_shape": [round(float(x), 4) for x in p.spoon_shape[b]],
+        }
+
+    # ------------------------------------------------------------------- state
+    @ti.kernel
+    def _k_export_grid(self, out: ti.types.ndarray(dtype=ti.f32, ndim=4)):
+        h = self.h
+        supp2 = self.support * self.support
+        for b, j, i in ti.ndrange(self.B, self.n, self.n):
+            node = ti.Vector([i * self.dx, j * self.dx])  # = (2i, 2j) h: cells 2i-2 .. 2i+1 hold its support
+            num = ti.Vector([0.0, 0.0])
+            den = 0.0
+            if self.diverged[b] == 0:
+                x0 = ti.max(2 * i - 2, 0)
+                x1 = ti.min(2 * i + 1, self.nc - 1)
+                for dj in ti.static(range(-2, 2)):
+                    cy = 2 * j + dj
+                    if cy >= 0 and cy < self.nc:
+                        row = cy * self.nc
+                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
+                            k = self.entries[b, e]
+                            if k < self.P:
+                                r2 = (node - self.pos[b, k]).norm_sqr()
+                                if r2 < supp2:
+                                    w = cubic_w(ti.sqrt(r2), h) / self.rho[b, k]
+                                    num += w * self.vel[b, k]
+                                    den += w
+            v = ti.Vector([0.0, 0.0])
+            if den > 0.0:
+                v = num / den
+            out[b, 0, j, i] = v[0]
+            out[b, 1, j, i] = v[1]
+
+    def grid_velocity(self) -> torch.Tensor:
+        """(B, 2, H, W) water velocity on the ``resolution``^2 grid spanning the tank; row 0 is the floor.
+
+        Node (i, j) sits at (i, j) / resolution, as MPM's grid nodes do; its value
+        is the Shepard (kernel-weighted) average of the water within one kernel
+        support, 0 where there is none. A frozen (diverged) scene reads 0.
+        """
+        out = torch.zeros((self.B, 2, self.n, self.n), dtype=torch.float32)
+        self._k_sort()
+        self._k_export_grid(out)
+        return out
+
+    def state(self, grid: bool = True) -> SimState2D:
+        """Everything observable, as torch tensors on CPU (see SimState2D)."""
+        if not self._has_reset:
+            raise RuntimeError("call reset() before state()")
+        N = self.N
+        bx = self.bx.to_torch()[:, :N]
+        bv = self.bv.to_torch()[:, :N]
+        balls = torch.cat([bx, self.btheta.to_torch()[:, :N, None], bv, self.bomega.to_torch()[:, :N, None]], -1)
+        mask = self.bactive.to_torch()[:, :N] == 1
+        spoon = torch.cat([self.s_pose.to_torch(), self.s_vel.to_torch()], -1)
+        shape = self.s_shape.to_torch()
+        diverged = self.diverged.to_torch() != 0
+        s_imp = self.s_impulse.to_torch() / self.cfg.control_dt
+        b_imp = self.bimpulse.to_torch()[:, :N] / self.cfg.control_dt
+        contacts = self.bcontact.to_torch()[:, :N] == 1
+        radius = self.br.to_torch()[:, :N]
+        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape) & mask
+        x, _, live = self.particles()
+        inside = ((x >= self.wall_lo - 1e-5) & (x <= self.wall_hi + 1e-5)).all(-1) & live
+        state = SimState2D(
+            balls=balls * mask[..., None],
+            ball_mask=mask,
+            ball_radius=radius * mask,
+            spoon=spoon,
+            spoon_shape=shape,
+            spoon_force=s_imp[:, :2],
+            spoon_torque=s_imp[:, 2],
+            ball_fluid_force=b_imp * mask[..., None],
+            in_spoon=in_spoon,
+            contacts=contacts & mask[..., None],
+            fluid_mass=inside.sum(-1).float() * self.p_mass,
+            particle_count=self.n_part.to_torch().long(),
+            time=self.time.to_torch().float(),
+            diverged=diverged,
+            grid_velocity=self.grid_velocity() if grid else None,
+        )
+        if diverged.any():
+            state = state.sanitized(diverged)
+        return state
+
+    def particles(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Water particle positions (B, P, 2), velocities (B, P, 2) and a (B, P) mask of the live ones."""
+        n = self.n_part.to_torch().long()
+        mask = torch.arange(self.P)[None, :] < n[:, None]
+        return self.pos.to_torch()[:, : self.P], self.vel.to_torch()[:, : self.P], mask
+
+    def particle_density(self) -> torch.Tensor:
+        """(B, P) SPH density of every water slot at the last substep (rest density 1)."""
+        return self.rho.to_torch()
+
+    def boundary_particles(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Positions (B, K, 2) of the boundary particles (walls, balls, spoon) and a (B, K) mask of the live ones."""
+        return self.pos.to_torch()[:, self.P :], self.live.to_torch()[:, self.P :] == 1
+
+    def pool_box(self) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1) of the initial pool (the same as MPM's at the same resolution)."""
+        return _layout.pool_box(self.cfg)
+
+    @property
+    def params(self) -> SceneParams2D:
+        """The parameters in force per scene, with realised initial layouts."""
+        if self._params is None:
+            raise RuntimeError("call reset() first")
+        return self._params
+
+    def render(self, scene: int = 0, size: int = 384):
+        """An (H, W, 3) uint8 frame of one scene: water, balls (a colour each) and spoon."""
+        from .render2d import render_scene
+
+        return render_scene(self, scene, size=size)
