@@ -15,10 +15,23 @@ from .runtime import current_runtime, init_taichi
 from .scripted import ScriptedScoop
 from .state import SimState2D, SimulationDiverged
 from .render2d import render_frame
+from .config3d import (
+    MPM3DConfig,
+    TABLE10_ACCELERATION_BOUNDS,
+    TABLE10_POSITION_BOUNDS,
+    TABLE10_VELOCITY_BOUNDS,
+)
+from .mpm3d import MPMSimulator3D
+from .params3d import TRAIN_RANGES_3D, VALID_RANGES_3D, SceneParams3D
+from .state3d import SimState3D
+from .render3d import render_frame_3d
 
 __all__ = [
     "MPM2DConfig", "MPMSimulator2D", "SceneParams2D", "SimState2D", "SimulationDiverged",
     "ScriptedScoop", "init_taichi", "current_runtime", "render_frame",
     "VALID_RANGES", "PAPER_TRAIN_RANGES",
     "TABLE9_POSITION_BOUNDS", "TABLE9_VELOCITY_BOUNDS", "TABLE9_ACCELERATION_BOUNDS",
+    "MPM3DConfig", "MPMSimulator3D", "SceneParams3D", "SimState3D", "render_frame_3d",
+    "VALID_RANGES_3D", "TRAIN_RANGES_3D",
+    "TABLE10_POSITION_BOUNDS", "TABLE10_VELOCITY_BOUNDS", "TABLE10_ACCELERATION_BOUNDS",
 ]

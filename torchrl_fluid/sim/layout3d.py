@@ -106,10 +106,10 @@ def initial_layout_3d(cfg, params, P: int, generator: torch.Generator | None = N
     radius, ratio = params.ball_radius, params.density_ratio
     present = torch.arange(N)[None, :] < params.num_balls[:, None]
     pool_top = lo[1] + cfg.pool_depth
-    area = (hi[0] - lo[0]) * (hi[2] - lo[2])
+    # The balls cut their submerged volume out of the pool, so the free surface stays at the pool's
+    # top and a ball whose lowest point is its floating depth below it is in equilibrium.
     sub = floating_depth_3d(ratio, radius)
-    displaced = torch.where(ratio < 1.0, cap_volume(sub, radius), (4.0 / 3.0) * math.pi * radius**3)
-    level = pool_top + (displaced * present).sum(-1) / area if cfg.pool_depth > 0 else torch.full((n,), pool_top)
+    level = torch.full((n,), pool_top)
 
     balls = torch.zeros(n, Nb, 8)
     vel = torch.zeros(n, Nb, 3)

@@ -148,7 +148,7 @@ class SceneParams3D:
             v = getattr(self, f.name)
             if v is not None and not isinstance(v, torch.Tensor):
                 v = torch.as_tensor(v)
-            out[f.name] = None if v is None else v.detach().cpu()
+            out[f.name] = None if v is None else v.detach().cpu().clone()  # never alias the caller's tensors
         expected = {
             "gravity": (n,), "stiffness": (n,), "jet_speed": (n,), "num_balls": (n,),
             "density_ratio": (n, max_balls), "ball_radius": (n, max_balls),
