@@ -419,6 +419,16 @@ class MPMSimulator3D:
                             vn = (new_v - self.bv[b, q]).dot(nrm)
                             if vn < 0.0:
                                 new_v -= vn * nrm
+                                # the ball takes the momentum the particle lost, so the exchange
+                                # conserves momentum (a thin jet mostly acts through this path);
+                                # serial per scene in the owned layout: a Gauss-Seidel inelastic collision
+                                imp = self.p_mass * vn * nrm
+                                if ti.static(owned):
+                                    self.bv[b, q] = self.bv[b, q] + imp / self.bmass[b, q]
+                                    self.bimpulse[b, q] = self.bimpulse[b, q] + imp
+                                else:
+                                    ti.atomic_add(self.bv[b, q], imp / self.bmass[b, q])
+                                    ti.atomic_add(self.bimpulse[b, q], imp)
             ok = _finite3(xn) and _finite3(new_v)
             if not ok:
                 self.diverged[b] = 1
