@@ -43,12 +43,14 @@ class MPM3DConfig:
         cfl: Courant number of the time step.
         max_stiffness, max_gravity, max_jet_speed: the largest values a scene
             may use; the substep count is sized for them.
-        spout_height: y of the nozzles; nozzle_radius: radius of the emitted
+        spout_height: y of the nozzles (``None``: max(5 cm, 2 cells) above the
+            floor, 8 cm in the default box at 80 cells); nozzle_radius: radius of the emitted
             column at out-flux 1 (area scales with the flux).
         spout_*_bounds: ((lo), (hi)) for (x_X, x_Z, w_XY); ``None`` for the
             position: Table 10 scaled to ``domain`` (Table 10 itself for the default).
-        drain: water that reaches the floor leaves and is re-emitted by the
-            spouts (a closed tank when False).
+        drain: the floor is open to water (not to balls): water that reaches
+            it leaves and its particles are re-emitted by the spouts (a closed
+            tank when False).
         strainer_height: y of a horizontal mesh that stops balls and lets
             water through (``None``: no strainer).
         keys: seven note keys (``num_keys``) along x, below the ceiling at
@@ -72,7 +74,7 @@ class MPM3DConfig:
     max_stiffness: float = 500.0
     max_gravity: float = 20.0
     max_jet_speed: float = 6.0
-    spout_height: float = 0.08
+    spout_height: float | None = None
     nozzle_radius: float = 0.025
     spout_position_bounds: tuple | None = None
     spout_velocity_bounds: tuple = TABLE10_VELOCITY_BOUNDS
@@ -106,6 +108,17 @@ class MPM3DConfig:
         lo = tuple((self.boundary_cells - 1.5) * dx for _ in range(3))
         hi = tuple((n - self.boundary_cells + 0.5) * dx for n in self.grid_shape)
         return lo, hi
+
+    @property
+    def nozzle_height(self) -> float:
+        if self.spout_height is not None:
+            return float(self.spout_height)
+        return self.walls()[0][1] + max(0.05, 2.0 * self.dx)
+
+    @property
+    def drain_height(self) -> float:
+        """Water below this (the floor's face, open to water when draining) leaves; -1 in a closed tank."""
+        return self.walls()[0][1] if self.drain else -1.0
 
     @property
     def position_bounds(self) -> tuple:
@@ -187,7 +200,9 @@ class MPM3DConfig:
         need(0.0 < self.max_gravity <= VALID_RANGES_3D["gravity"][1], f"max_gravity must lie in (0, {VALID_RANGES_3D['gravity'][1]}]; got {self.max_gravity}")
         j_lo, j_hi = VALID_RANGES_3D["jet_speed"]
         need(j_lo <= self.max_jet_speed <= j_hi, f"max_jet_speed must lie in [{j_lo}, {j_hi}]; got {self.max_jet_speed}")
-        need(lo[1] < self.spout_height < hi[1], f"spout_height must lie inside the walls ({lo[1]:.3f}, {hi[1]:.3f}); got {self.spout_height}")
+        y_min = max(lo[1], self.drain_height + self.dx)
+        need(y_min < self.nozzle_height < hi[1],
+             f"spout_height must lie in ({y_min:.3f}, {hi[1]:.3f}) (inside the walls, a cell above the drain); got {self.spout_height}")
         need(0.5 * self.dx / self.particles_per_cell <= self.nozzle_radius <= 0.25 * float(self.domain[2]),
              f"nozzle_radius must lie in [{0.5 * self.dx / self.particles_per_cell:.4f}, {0.25 * float(self.domain[2]):.4f}] m; got {self.nozzle_radius}")
         for name in ("spout_velocity_bounds", "spout_acceleration_bounds"):

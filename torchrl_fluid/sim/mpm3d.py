@@ -109,10 +109,10 @@ class MPMSimulator3D:
         self.min_radius = 1.5 * self.dx
         self._nb, self._sb, self._kb = max(self.N, 1), max(self.S, 1), max(self.K, 1)
         self.coupling_band = cfg.coupling_band * self.dx
-        self.drain_y = self.wall_lo[1] + self.dx if cfg.drain else -1.0
+        self.drain_y = cfg.drain_height
         self.has_strainer = cfg.strainer_height is not None
         self.strainer_y = float(cfg.strainer_height) if self.has_strainer else -1.0
-        self.spout_y = float(cfg.spout_height)
+        self.spout_y = cfg.nozzle_height
         self.nozzle_area = math.pi * cfg.nozzle_radius**2
         self._vel_lo = [float(v) for v in cfg.spout_velocity_bounds[0]]
         self._vel_hi = [float(v) for v in cfg.spout_velocity_bounds[1]]
@@ -310,8 +310,11 @@ class MPMSimulator3D:
     def _wall_bc(self, i, j, k, v):
         I = ti.Vector([i, j, k])
         for d in ti.static(range(3)):
-            if I[d] < self.bound and v[d] < 0:
-                v[d] = 0.0
+            # with a drain the floor is open to the water (balls still land on it): water that
+            # reaches it leaves instead of piling up in the wall cells
+            if ti.static(d != 1 or not self.cfg.drain):
+                if I[d] < self.bound and v[d] < 0:
+                    v[d] = 0.0
             if I[d] > self.grid_shape[d] - 1 - self.bound and v[d] > 0:
                 v[d] = 0.0
         return v
@@ -568,7 +571,8 @@ class MPMSimulator3D:
                         q = ti.min(ti.max(c, lo), hi)
                         d = c - q
                         dist = d.norm()
-                        if dist < r + 0.25 * self.dx:
+                        # in contact, or still within a quarter cell of the key it touched: one hit per contact
+                        if dist < r or (self.bkey[b, k] == kk and dist < r + 0.25 * self.dx):
                             touching = kk
                         if dist < r:
                             nrm = ti.Vector([0.0, -1.0, 0.0])
