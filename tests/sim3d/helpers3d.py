@@ -39,3 +39,4 @@ def submerged_fraction(level, centre_y, radius):
     """Fraction of a sphere's volume below a waterline (spherical cap volume over sphere volume)."""
     h = min(max(level - (centre_y - radius), 0.0), 2 * radius)
     return math.pi * h * h * (3 * radius - h) / 3.0 / (4.0 / 3.0 * math.pi * radius**3)
+STRAINER = 0.2  # strainer height of the scene_sim fixture

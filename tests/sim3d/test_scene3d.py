@@ -5,19 +5,13 @@ import math
 import pytest
 import torch
 
-from torchrl_fluid.sim import MPM3DConfig, MPMSimulator3D, SceneParams3D, TABLE10_ACCELERATION_BOUNDS
+from torchrl_fluid.sim import SceneParams3D, TABLE10_ACCELERATION_BOUNDS
 from torchrl_fluid.sim.render2d import ball_colour
 from torchrl_fluid.utils.video import save_video
 
-STRAINER = 0.2
+from .helpers3d import STRAINER
+
 G = 10.0
-
-
-@pytest.fixture(scope="module")
-def scene_sim():
-    # the paper's 1.6 x 0.96 x 0.64 m box at 40x24x16 (4 cm cells), two spouts, strainer and 7 keys
-    cfg = MPM3DConfig(resolution=40, batch_size=2, max_balls=3, num_spouts=2, strainer_height=STRAINER, keys=True)
-    return MPMSimulator3D(cfg)
 
 
 def _params(n=2, num_balls=1, **kw):
@@ -164,7 +158,7 @@ def test_render_frames_and_videos(scene_sim, tmp_path):
         assert (got - c * 0.8).abs().max() < 90, (got, c)
     # water above the left nozzle, the keys along the top
     nozzle = st.spout_position[0, 0]
-    wat = pixel(float(nozzle[0]), float(nozzle[1]) + 0.06)
+    wat = pixel(float(nozzle[0]), float(nozzle[1]) + 0.12)
     assert wat[2] > wat[0] + 40  # blue
     kb = sim.cfg.key_boxes[3]
     key = pixel(0.5 * (kb[0] + kb[3]), 0.5 * (kb[1] + kb[4]))

@@ -1,15 +1,9 @@
 """3D water in a closed tank: mass conservation, a tank at rest, Archimedes (acceptance 1 and 2)."""
-import pytest
 import torch
 
-from torchrl_fluid.sim import MPMSimulator3D, SceneParams3D
+from torchrl_fluid.sim import SceneParams3D
 
-from .helpers3d import free_surface, submerged_fraction, tank_config, water
-
-
-@pytest.fixture(scope="module")
-def tank():
-    return MPMSimulator3D(tank_config())
+from .helpers3d import free_surface, submerged_fraction, water
 
 
 def test_closed_tank_conserves_mass_and_stays_at_rest(tank):

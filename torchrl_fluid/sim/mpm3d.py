@@ -106,7 +106,7 @@ class MPMSimulator3D:
         self.n_substeps = cfg.num_substeps
         self.dt = cfg.substep_dt
         self.speed_limit = self.dx / self.dt
-        self.min_radius = 1.5 * self.dx
+        self.min_radius = round(1.5 * self.dx, 6)  # 1.5 cells: the coupling band needs nodes inside the ball
         self._nb, self._sb, self._kb = max(self.N, 1), max(self.S, 1), max(self.K, 1)
         self.coupling_band = cfg.coupling_band * self.dx
         self.drain_y = cfg.drain_height
