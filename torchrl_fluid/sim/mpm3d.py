@@ -46,6 +46,7 @@ from .state3d import SimState3D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout3d as _layout
 
 _AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+_BLOCK = 4  # cells per side of a grid block: owned-layout grid loops visit only blocks holding water
 _SCENE_STRIDE = 512  # loop iterations per scene in the owned kernel (Taichi's CPU block size)
 
 
@@ -185,6 +186,11 @@ class MPMSimulator3D:
         self.sp_flux = ti.field(f32, shape=(B, Sb))
         self.sp_acc = ti.field(f32, shape=(B, Sb))
         self.lat = ti.Vector.field(3, f32, shape=self.L)
+        # owned layout: blocks of _BLOCK^3 cells that particles' stencils touch, double-buffered:
+        # set bpar[b] is used by this substep's grid loops while G2P marks the other one
+        self.nblk = tuple((n + _BLOCK - 1) // _BLOCK for n in self.grid_shape)
+        self.blk = ti.field(ti.i32, shape=(B, 2) + self.nblk)
+        self.bpar = ti.field(ti.i32, shape=B)
 
     def _init_static(self):
         self.lat.from_torch(self._lattice.contiguous())
@@ -211,6 +217,27 @@ class MPMSimulator3D:
         pb = self.pbox[b]
         self.pbox[b] = ti.Vector([ti.min(pb[0], p[0]), ti.max(pb[1], p[0]), ti.min(pb[2], p[1]),
                                   ti.max(pb[3], p[1]), ti.min(pb[4], p[2]), ti.max(pb[5], p[2])])
+
+    @ti.func
+    def _mark_blocks(self, b, pos, par):
+        """Flag the blocks that the 3x3x3 stencil of a particle at ``pos`` touches."""
+        base = ti.cast(pos * self.inv_dx - 0.5, ti.i32)
+        lo = base // _BLOCK
+        hi = (base + 2) // _BLOCK
+        for i in range(lo[0], hi[0] + 1):
+            for j in range(lo[1], hi[1] + 1):
+                for k in range(lo[2], hi[2] + 1):
+                    self.blk[b, par, i, j, k] = 1
+
+    @ti.func
+    def _node_live(self, b, i, j, k, par):
+        """Node written by this substep's P2G (owned layout: in a flagged block)."""
+        return self.blk[b, par, i // _BLOCK, j // _BLOCK, k // _BLOCK] == 1
+
+    @ti.func
+    def _block_range(self, b):
+        gb = self.gbox[b]
+        return (gb[0] // _BLOCK, gb[1] // _BLOCK, gb[2] // _BLOCK, gb[3] // _BLOCK, gb[4] // _BLOCK, gb[5] // _BLOCK)
 
     @ti.func
     def _clear_node(self, b, i, j, k):
@@ -270,6 +297,7 @@ class MPMSimulator3D:
                         self.alive[b, p] = 1
                         if ti.static(owned):
                             self._grow_pbox(b, pos)
+                            self._mark_blocks(b, pos, self.bpar[b])
                     self.n_part[b] = n0 + npts
                     self.emitted[b] += npts
                 self.sp_acc[b, s] = ti.min(acc, spacing)
@@ -332,7 +360,7 @@ class MPMSimulator3D:
             self.grid_v[b, i, j, k] = self._wall_bc(i, j, k, v)
 
     @ti.func
-    def _couple_balls(self, b, dt):
+    def _couple_balls(self, b, dt, owned: ti.template()):
         """Gravity and the implicit ball/water exchange (an inelastic collision with the nodes it touches)."""
         gb = self.gbox[b]
         for k in range(self.N):
@@ -355,6 +383,9 @@ class MPMSimulator3D:
                     for j in range(j0, j1 + 1):
                         for l in range(k0, k1 + 1):
                             m = self.grid_m[b, i, j, l]
+                            if ti.static(owned):
+                                if not self._node_live(b, i, j, l, self.bpar[b]):
+                                    m = 0.0  # a stale node outside this substep's blocks
                             if m > 0:
                                 d = ti.Vector([i * self.dx, j * self.dx, l * self.dx]) - c
                                 dist = d.norm()
@@ -373,6 +404,9 @@ class MPMSimulator3D:
                         for j in range(j0, j1 + 1):
                             for l in range(k0, k1 + 1):
                                 m = self.grid_m[b, i, j, l]
+                                if ti.static(owned):
+                                    if not self._node_live(b, i, j, l, self.bpar[b]):
+                                        m = 0.0
                                 if m > 0:
                                     d = ti.Vector([i * self.dx, j * self.dx, l * self.dx]) - c
                                     dist = d.norm()
@@ -460,6 +494,7 @@ class MPMSimulator3D:
             if ti.static(owned):
                 if self.alive[b, p] == 1:
                     self._grow_pbox(b, xn)
+                    self._mark_blocks(b, xn, 1 - self.bpar[b])
 
     @ti.func
     def _compact(self, b):
@@ -677,24 +712,37 @@ class MPMSimulator3D:
                     if self.active[b] == 1:
                         self._emit(b, dt, True)
                         self._grid_box_from_particles(b)
-                        gb = self.gbox[b]
-                        for i in range(gb[0], gb[1] + 1):
-                            for j in range(gb[2], gb[3] + 1):
-                                for k in range(gb[4], gb[5] + 1):
-                                    self._clear_node(b, i, j, k)
+                        par = self.bpar[b]
+                        bi0, bi1, bj0, bj1, bk0, bk1 = self._block_range(b)
+                        for bi in range(bi0, bi1 + 1):
+                            for bj in range(bj0, bj1 + 1):
+                                for bk in range(bk0, bk1 + 1):
+                                    if self.blk[b, par, bi, bj, bk] == 1:
+                                        for i in range(bi * _BLOCK, ti.min(bi * _BLOCK + _BLOCK, self.nx)):
+                                            for j in range(bj * _BLOCK, ti.min(bj * _BLOCK + _BLOCK, self.ny)):
+                                                for k in range(bk * _BLOCK, ti.min(bk * _BLOCK + _BLOCK, self.nz)):
+                                                    self._clear_node(b, i, j, k)
                         for p in range(self.n_part[b]):
                             self._p2g(b, p, dt, True)
                         self.fluid_mass[b] = 0.0
-                        for i in range(gb[0], gb[1] + 1):
-                            for j in range(gb[2], gb[3] + 1):
-                                for k in range(gb[4], gb[5] + 1):
-                                    self._grid_node(b, i, j, k, dt, True)
-                        self._couple_balls(b, dt)
+                        for bi in range(bi0, bi1 + 1):
+                            for bj in range(bj0, bj1 + 1):
+                                for bk in range(bk0, bk1 + 1):
+                                    if self.blk[b, par, bi, bj, bk] == 1:
+                                        for i in range(bi * _BLOCK, ti.min(bi * _BLOCK + _BLOCK, self.nx)):
+                                            for j in range(bj * _BLOCK, ti.min(bj * _BLOCK + _BLOCK, self.ny)):
+                                                for k in range(bk * _BLOCK, ti.min(bk * _BLOCK + _BLOCK, self.nz)):
+                                                    self._grid_node(b, i, j, k, dt, True)
+                        self._couple_balls(b, dt, True)
                         self._rigid_step(b, dt)
                         self._spout_kinematics(b, dt)
+                        # G2P marks the blocks of the particles' new stencils in the other set
+                        for bi, bj, bk in ti.ndrange(self.nblk[0], self.nblk[1], self.nblk[2]):
+                            self.blk[b, 1 - par, bi, bj, bk] = 0
                         self.pbox[b] = ti.Vector([1e9, -1e9, 1e9, -1e9, 1e9, -1e9])
                         for p in range(self.n_part[b]):
                             self._g2p(b, p, dt, True)
+                        self.bpar[b] = 1 - par
                         self.time[b] += dt
                         if self.diverged[b] != 0:
                             self.active[b] = 0
@@ -737,7 +785,7 @@ class MPMSimulator3D:
     def _k_bodies(self, dt: ti.f32):
         for b in range(self.B):
             if self.active[b] == 1:
-                self._couple_balls(b, dt)
+                self._couple_balls(b, dt, False)
                 self._rigid_step(b, dt)
                 self._spout_kinematics(b, dt)
 
@@ -807,6 +855,13 @@ class MPMSimulator3D:
             self.pbox[b] = ti.Vector([lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]])
             for i, j, k in ti.ndrange(self.nx, self.ny, self.nz):
                 self._clear_node(b, i, j, k)
+            self.bpar[b] = 0
+            for bi, bj, bk in ti.ndrange(self.nblk[0], self.nblk[1], self.nblk[2]):
+                self.blk[b, 0, bi, bj, bk] = 0
+                self.blk[b, 1, bi, bj, bk] = 0
+            for p in range(self.P):
+                if p < npart[q]:
+                    self._mark_blocks(b, self.x[b, p], 0)
             self.gbox[b] = ti.Vector([0, self.nx - 1, 0, self.ny - 1, 0, self.nz - 1])
             if full_grid == 0:
                 self._grid_box_from_particles(b)
@@ -965,7 +1020,10 @@ class MPMSimulator3D:
         for b, i, j, k in self.grid_m:
             gb = self.gbox[b]
             v = ti.Vector.zero(ti.f32, 3)
-            if (i >= gb[0] and i <= gb[1] and j >= gb[2] and j <= gb[3] and k >= gb[4] and k <= gb[5]
+            live = True
+            if ti.static(self.layout == "owned"):
+                live = self._node_live(b, i, j, k, 1 - self.bpar[b])
+            if (live and i >= gb[0] and i <= gb[1] and j >= gb[2] and j <= gb[3] and k >= gb[4] and k <= gb[5]
                     and self.grid_m[b, i, j, k] > 0):
                 v = self.grid_v[b, i, j, k]
             for c in ti.static(range(3)):
