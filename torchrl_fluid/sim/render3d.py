@@ -45,6 +45,7 @@ def render_frame_3d(
     view: str = "front",
     wall: float = 0.0,
     ball_colours: list | None = None,
+    particle_spacing: float = 0.0,
 ) -> torch.Tensor:
     """Draw one scene.
 
@@ -58,6 +59,7 @@ def render_frame_3d(
         strainer_height: y of the strainer; cuboid: (6,) box outline.
         size: image width in pixels; view: "front", "top" or "side".
         wall: wall thickness to shade.
+        particle_spacing: the particles' lattice spacing, so the splat closes the gaps between them.
     """
     if view not in VIEWS:
         raise ValueError(f"view must be one of {sorted(VIEWS)}; got {view!r}")
@@ -90,8 +92,9 @@ def render_frame_3d(
         dens = torch.bincount(flat, minlength=H * W).float()
         near = 1.0 - particles[:, da] / float(domain[da])
         shade = torch.bincount(flat, weights=near.float(), minlength=H * W) / dens.clamp_min(1.0)
-        dens = F.avg_pool2d(dens.view(1, 1, H, W), 3, stride=1, padding=1).view(H, W)
-        shade = F.avg_pool2d(shade.view(1, 1, H, W), 3, stride=1, padding=1).view(H, W)
+        ks = max(3, int(particle_spacing * sc * 1.5) | 1)  # odd kernel about 1.5 spacings wide
+        dens = F.avg_pool2d(dens.view(1, 1, H, W), ks, stride=1, padding=ks // 2).view(H, W)
+        shade = F.avg_pool2d(shade.view(1, 1, H, W), ks, stride=1, padding=ks // 2).view(H, W)
         if (dens > 0).any():
             alpha = (dens / dens[dens > 0].median().clamp_min(1e-6)).clamp(0.0, 1.0)
             base = torch.tensor(WATER, dtype=torch.float32)
@@ -112,7 +115,8 @@ def render_frame_3d(
     for kk, box in enumerate(key_boxes or []):
         inside = (gu >= box[ua]) & (gu <= box[ua + 3]) & (gv >= box[va]) & (gv <= box[va + 3])
         lit = key_lit is not None and kk < len(key_lit) and bool(key_lit[kk])
-        paint(inside.float() * 0.9, KEY_HIT if lit else KEY)
+        # seen from above the keys would hide the scene: draw them translucent there
+        paint(inside.float() * (0.25 if view == "top" else 0.9), KEY_HIT if lit else KEY)
     if spout_position is not None:
         for s in range(spout_position.shape[0]):
             p, d = spout_position[s].float(), spout_direction[s].float()
@@ -171,4 +175,5 @@ def render_scene_3d(sim, scene: int = 0, size: int = 480, view: str = "front") -
         view=view,
         wall=sim.wall_lo[0],
         ball_colours=[ball_colour(k) for k in torch.nonzero(keep).flatten().tolist()],
+        particle_spacing=sim.h,
     )
