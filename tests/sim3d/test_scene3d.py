@@ -172,3 +172,21 @@ def test_render_frames_and_videos(scene_sim, tmp_path):
     for suffix in (".mp4", ".gif"):
         path = save_video(frames, tmp_path / f"spouts{suffix}", fps=10)
         assert path.exists() and path.stat().st_size > 1000
+
+
+def test_default_reset_fills_the_scene_with_balls_in_the_air(scene_sim):
+    """reset() without parameters: three balls in the air, spouts along x pointing up, no water yet."""
+    sim = scene_sim
+    sim.reset()
+    st = sim.state(grid=False)
+    assert st.ball_mask.all() and (st.ball_radius >= 1.5 * sim.dx - 1e-6).all()
+    b = st.balls[..., :3]
+    d = (b[:, :, None] - b[:, None]).norm(dim=-1) + torch.eye(3) * 10
+    assert (d > 2 * st.ball_radius[:, :, None] - 1e-5).all()  # no overlaps
+    assert (b[..., 1] > STRAINER + st.ball_radius).all()
+    assert torch.allclose(st.spouts[..., 2], torch.full((2, 2), math.pi / 2))
+    assert (st.spouts[:, 0, 0] < st.spouts[:, 1, 0]).all() and (st.particle_count == 0).all()
+    sim.step(torch.zeros(2, 2, 4), n_steps=5)  # free fall with nothing emitted
+    st2 = sim.state(grid=False)
+    t = float(st2.time[0])
+    assert torch.allclose(st2.balls[..., 1], b[..., 1] - 0.5 * 10.0 * t * t, atol=2e-3)

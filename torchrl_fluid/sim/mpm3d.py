@@ -40,7 +40,7 @@ import torch
 
 from .batching import scene_ids
 from .config3d import MPM3DConfig
-from .params3d import SceneParams3D
+from .params3d import DEFAULT_BALL_RADIUS_3D, SceneParams3D
 from .runtime import ensure_taichi
 from .state3d import SimState3D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout3d as _layout
@@ -903,7 +903,8 @@ class MPMSimulator3D:
 
         Args:
             params: parameters of the scenes being reset (first dim = their
-                number); ``None`` uses :meth:`SceneParams3D.default`.
+                number); ``None`` uses :meth:`SceneParams3D.default` with every
+                ball slot filled (radius at least 1.5 cells).
             env_ids: ``None`` (all), a (B,) bool mask or indices.
             generator: torch Generator for drawn ball layouts.
 
@@ -916,7 +917,8 @@ class MPMSimulator3D:
         if not self._has_reset and len(ids) != self.B:
             raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
         if params is None:
-            params = SceneParams3D.default(len(ids), max_balls=self.N, num_balls=self.N)
+            radius = max(DEFAULT_BALL_RADIUS_3D, self.min_radius)  # coarse grids need bigger balls
+            params = SceneParams3D.default(len(ids), max_balls=self.N, num_balls=self.N, ball_radius=radius)
         if not isinstance(params, SceneParams3D):
             raise ValueError(f"params must be a SceneParams3D; got {type(params).__name__}")
         if params.n != len(ids):
