@@ -10,11 +10,13 @@ Measures, in one run on this machine:
   ``substep`` kernel, loaded without its GUI, on the CPU) with the same
   particle count as one of our scenes, in a subprocess (its own Taichi runtime).
 
-The last line is one JSON object with ``particle_substeps_per_s``,
-``env_steps_per_s`` (per batch size), ``mpm3d_particle_substeps_per_s`` and
-``ratio_vs_mpm3d`` (ours at the largest batch over mpm3d).
+On a shared machine the two alternate for ``--rounds`` rounds and each keeps
+its best round. The last line is one JSON object with
+``particle_substeps_per_s``, ``env_steps_per_s`` (per batch size),
+``mpm3d_particle_substeps_per_s`` and ``ratio_vs_mpm3d`` (ours at the largest
+batch over mpm3d).
 
-    python benchmarks/sim3d.py [--steps 20] [--warmup 120] [--batches 1 4] [--resolution 80]
+    python benchmarks/sim3d.py [--steps 15] [--rounds 3] [--warmup 120] [--batches 1 4] [--resolution 80]
 """
 from __future__ import annotations
 
@@ -59,44 +61,40 @@ MPM3D_RUNNER = textwrap.dedent(
 )
 
 
-def bench_ours(resolution: int, batches: list[int], steps: int, warmup: int):
-    from torchrl_fluid.sim import MPM3DConfig, MPMSimulator3D, SceneParams3D, init_taichi
+class OurScene:
+    """One batched simulator on the benchmark scene, warmed up, timed on demand."""
 
-    init_taichi("cpu")
-    pss, eps = {}, {}
-    per_scene = substeps = 0
-    for B in batches:
-        sim = MPMSimulator3D(MPM3DConfig(resolution=resolution, batch_size=B, max_balls=3, num_spouts=2,
-                                         strainer_height=0.2, keys=True))
-        gen = torch.Generator().manual_seed(0)
-        sim.reset(SceneParams3D.default(B, max_balls=3, num_balls=3, density_ratio=0.7), generator=gen)
+    def __init__(self, resolution: int, B: int, warmup: int):
+        from torchrl_fluid.sim import MPM3DConfig, MPMSimulator3D, SceneParams3D
 
-        def command():
-            c = torch.zeros(B, 2, 4)
-            c[..., :3] = (torch.rand(B, 2, 3, generator=gen) * 2 - 1) * torch.tensor([300.0, 200.0, 0.0])
-            c[..., 3] = 1.0
-            return c
-
+        self.B = B
+        self.sim = MPMSimulator3D(MPM3DConfig(resolution=resolution, batch_size=B, max_balls=3, num_spouts=2,
+                                              strainer_height=0.2, keys=True))
+        self.gen = torch.Generator().manual_seed(0)
+        self.sim.reset(SceneParams3D.default(B, max_balls=3, num_balls=3, density_ratio=0.7), generator=self.gen)
         t0 = time.perf_counter()
-        sim.step(command())  # compile / load from cache
-        compile_s = time.perf_counter() - t0
+        self.sim.step(self.command())  # compile / load from cache
+        self.compile_s = time.perf_counter() - t0
         for _ in range(warmup // 10):
-            sim.step(command(), n_steps=10)  # fill the jets: particle count near its steady state
-        cmds = [command() for _ in range(steps)]
-        n0 = int(sim.state(grid=False).particle_count.sum())
+            self.sim.step(self.command(), n_steps=10)  # fill the jets: particle count near its steady state
+
+    def command(self) -> torch.Tensor:
+        c = torch.zeros(self.B, 2, 4)
+        c[..., :3] = (torch.rand(self.B, 2, 3, generator=self.gen) * 2 - 1) * torch.tensor([300.0, 200.0, 0.0])
+        c[..., 3] = 1.0
+        return c
+
+    def time(self, steps: int) -> tuple[float, float, int]:
+        """(particle-substeps/s, env-steps/s, mean live particles per scene) over ``steps`` control steps."""
+        cmds = [self.command() for _ in range(steps)]
+        n0 = int(self.sim.state(grid=False).particle_count.sum())
         t = time.perf_counter()
         for c in cmds:
-            sim.step(c)
+            self.sim.step(c)
         dt = time.perf_counter() - t
-        n1 = int(sim.state(grid=False).particle_count.sum())
+        n1 = int(self.sim.state(grid=False).particle_count.sum())
         particles = 0.5 * (n0 + n1)
-        pss[B] = particles * sim.n_substeps * steps / dt
-        eps[B] = B * steps / dt
-        per_scene, substeps = int(particles / B), sim.n_substeps
-        print(f"ours  B={B:<2d} grid={'x'.join(map(str, sim.grid_shape))} particles/scene={per_scene:<6d} "
-              f"substeps/step={sim.n_substeps:<3d} {pss[B]:.3e} particle-substeps/s  {eps[B]:.2f} env-steps/s "
-              f"(first step incl. compile {compile_s:.1f} s)", flush=True)
-    return pss, eps, per_scene, substeps
+        return particles * self.sim.n_substeps * steps / dt, self.B * steps / dt, int(particles / self.B)
 
 
 def bench_mpm3d(n_particles: int, n_grid: int, substeps: int) -> float:
@@ -109,16 +107,37 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", type=int, default=80, help="cells along x (80 gives 80x48x32)")
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 4])
-    ap.add_argument("--steps", type=int, default=20, help="timed control steps per batch size")
+    ap.add_argument("--steps", type=int, default=15, help="timed control steps per batch size and round")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of ours and mpm3d; best of each")
     ap.add_argument("--warmup", type=int, default=120, help="control steps before timing (jets fill up)")
-
     ap.add_argument("--mpm3d-grid", type=int, default=32,
                     help="mpm3d's n_grid, a power of two (its loop_config needs one); 32 is the example's own")
-    ap.add_argument("--mpm3d-substeps", type=int, default=200)
+    ap.add_argument("--mpm3d-substeps", type=int, default=150)
     args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__}", flush=True)
-    pss, eps, per_scene, substeps = bench_ours(args.resolution, args.batches, args.steps, args.warmup)
-    ref = bench_mpm3d(per_scene, args.mpm3d_grid, args.mpm3d_substeps)
+    from torchrl_fluid.sim import init_taichi
+
+    init_taichi("cpu")
+    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__}; load average {os.getloadavg()[0]:.1f}", flush=True)
+    scenes = {B: OurScene(args.resolution, B, args.warmup) for B in args.batches}
+    sim = scenes[args.batches[0]].sim
+    # The machine may be shared: ours and mpm3d alternate, and each keeps its best round.
+    best = {B: (0.0, 0.0, 0) for B in args.batches}
+    ref = 0.0
+    for r in range(args.rounds):
+        for B, scene in scenes.items():
+            got = scene.time(args.steps)
+            if got[0] > best[B][0]:
+                best[B] = got
+        per_scene = best[max(args.batches)][2]
+        ref = max(ref, bench_mpm3d(per_scene, args.mpm3d_grid, args.mpm3d_substeps))
+        print(f"round {r}: " + "  ".join(f"B={B} {best[B][0]:.3e}" for B in args.batches) + f"  mpm3d {ref:.3e}", flush=True)
+    pss = {B: v[0] for B, v in best.items()}
+    eps = {B: v[1] for B, v in best.items()}
+    for B, scene in scenes.items():
+        print(f"ours  B={B:<2d} grid={'x'.join(map(str, sim.grid_shape))} particles/scene={best[B][2]:<6d} "
+              f"substeps/step={sim.n_substeps:<3d} {pss[B]:.3e} particle-substeps/s  {eps[B]:.2f} env-steps/s "
+              f"(first step incl. compile {scene.compile_s:.1f} s)", flush=True)
+    per_scene = best[max(args.batches)][2]
     print(f"mpm3d (taichi example physics, cpu, {per_scene} particles, {args.mpm3d_grid}^3 grid) "
           f"{ref:.3e} particle-substeps/s", flush=True)
     top = max(args.batches)
@@ -126,10 +145,10 @@ def main() -> None:
     print(f"ratio vs mpm3d at B={top}: {ratio:.2f}x (goal >= 3x); at B={min(args.batches)}: "
           f"{pss[min(args.batches)] / ref:.2f}x", flush=True)
     print(json.dumps({
-        "resolution": f"{args.resolution}x{args.resolution * 3 // 5}x{args.resolution * 2 // 5}",
+        "resolution": "x".join(map(str, sim.grid_shape)),
         "particles_per_scene": per_scene,
-        "substeps_per_control_step": substeps,
-        "control_dt": 0.004,
+        "substeps_per_control_step": sim.n_substeps,
+        "control_dt": sim.cfg.control_dt,
         "particle_substeps_per_s": {str(b): round(v) for b, v in pss.items()},
         "env_steps_per_s": {str(b): round(v, 3) for b, v in eps.items()},
         "mpm3d_particle_substeps_per_s": round(ref),
