@@ -198,7 +198,6 @@ def test_atomic_layout_agrees_with_owned(tank):
     atomic = MPMSimulator3D(tank_config(layout="atomic"))
     assert atomic.layout == "atomic" and tank.layout == "owned"
     p = _tank_params(density_ratio=0.6)
-    g = torch.Generator().manual_seed(4)
     for sim in (tank, atomic):
         sim.reset(p, generator=torch.Generator().manual_seed(4))
         sim.step(torch.zeros(2, 0, 4), n_steps=10)
@@ -209,4 +208,3 @@ def test_atomic_layout_agrees_with_owned(tank):
     xa, _, _ = atomic.particles()
     xo, _, _ = tank.particles()
     assert (xa - xo).abs().max() < 1e-4
-    del g
