@@ -26,3 +26,23 @@ def scene_ids(env_ids, batch_size: int) -> list[int]:
     if t.unique().numel() != t.numel():
         raise ValueError(f"env_ids must not repeat; got {t.tolist()}")
     return sorted(t.tolist())
+
+
+class PausableScenes:
+    """Mixin for batched simulators with a per-scene Taichi ``active`` flag.
+
+    Paused scenes keep their state and cost nothing in ``step``; ``reset``
+    resumes them. A :class:`~torchrl_fluid.sim.pool.SimulatorPool2D` uses it to
+    keep each env scene live in exactly one simulator (its episode's
+    resolution and solver).
+    """
+
+    def pause(self, env_ids) -> None:
+        """Stop stepping the named scenes (``None``: all) until their next reset."""
+        if not self._has_reset:
+            raise RuntimeError("call reset() before pause()")
+        ids = self._scene_ids(env_ids)
+        if ids:
+            flags = self.active.to_torch()
+            flags[torch.as_tensor(ids, dtype=torch.long)] = 0
+            self.active.from_torch(flags)

@@ -47,6 +47,7 @@ from .runtime import ensure_taichi
 from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout as _layout
+from .batching import PausableScenes
 
 # Table 9 of the paper: bounds on the spoon's pose, velocity and acceleration (x, y, angle).
 TABLE9_POSITION_BOUNDS = ((0.0, 0.0, -3.0), (1.0, 1.0, 3.0))
@@ -182,7 +183,7 @@ def _is_finite(x):
 
 
 @ti.data_oriented
-class MPMSimulator2D:
+class MPMSimulator2D(PausableScenes):
     """B scenes of 2D water, balls and a spoon, stepped together.
 
     Typical use::
@@ -887,21 +888,6 @@ class MPMSimulator2D:
         if t.unique().numel() != t.numel():
             raise ValueError(f"env_ids must not repeat; got {t.tolist()}")
         return sorted(t.tolist())
-
-    def pause(self, env_ids) -> None:
-        """Stop stepping some scenes (they keep their state; ``reset`` resumes them).
-
-        A pool of simulators uses this to hold, per env scene, one live copy in
-        the simulator of that episode's resolution or solver: paused scenes cost
-        nothing in ``step``.
-        """
-        ids = self._scene_ids(env_ids)
-        if not self._has_reset:
-            raise RuntimeError("call reset() before pause()")
-        if ids:
-            flags = self.active.to_torch()
-            flags[torch.as_tensor(ids, dtype=torch.long)] = 0
-            self.active.from_torch(flags)
 
     def pool_box(self) -> tuple[float, float, float, float]:
         """(x0, x1, y0, y1) of the initial water block: y1 is the still-water level."""

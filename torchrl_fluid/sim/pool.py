@@ -30,7 +30,13 @@ def _build_mpm(resolution: int, batch_size: int, max_balls: int, **kwargs):
     return MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=batch_size, max_balls=max_balls, **kwargs))
 
 
-SOLVERS: dict[str, SimulatorFactory] = {"mpm": _build_mpm}
+def _build_sph(resolution: int, batch_size: int, max_balls: int, **kwargs):
+    from .sph2d import SPH2DConfig, SPHSimulator2D
+
+    return SPHSimulator2D(SPH2DConfig(resolution=resolution, batch_size=batch_size, max_balls=max_balls, **kwargs))
+
+
+SOLVERS: dict[str, SimulatorFactory] = {"mpm": _build_mpm, "sph": _build_sph}
 
 
 def register_solver(name: str, factory: SimulatorFactory) -> None:

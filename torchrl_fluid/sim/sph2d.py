@@ -51,6 +51,7 @@ import torch
 
 from .params import SceneParams2D, VALID_RANGES
 from .runtime import ensure_taichi
+from .batching import PausableScenes
 from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged
 from . import layout as _layout
@@ -195,7 +196,7 @@ class SPH2DConfig:
 
 
 @ti.data_oriented
-class SPHSimulator2D(RigidBodies2D):
+class SPHSimulator2D(RigidBodies2D, PausableScenes):
     """B scenes of 2D WCSPH water, balls and a spoon, stepped together.
 
     Typical use::
@@ -957,7 +958,7 @@ class SPHSimulator2D(RigidBodies2D):
         b_imp = self.bimpulse.to_torch()[:, :N] / self.cfg.control_dt
         contacts = self.bcontact.to_torch()[:, :N] == 1
         radius = self.br.to_torch()[:, :N]
-        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape) & mask
+        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape, radius) & mask
         x, _, live = self.particles()
         inside = ((x >= self.wall_lo - 1e-5) & (x <= self.wall_hi + 1e-5)).all(-1) & live
         state = SimState2D(
