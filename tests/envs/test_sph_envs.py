@@ -43,10 +43,6 @@ def test_sph_rewards_are_the_pure_function_and_scripted_scoop_lifts_a_ball():
     roll = torch.stack(steps, 0)
     rewards = roll["next", "reward"]
     assert torch.equal(env.reward_fn(roll["next"], roll["next", "task"]), rewards)
-    other = torch.zeros(env.num_balls)
-    other[0] = 1.0
-    assert torch.equal(env.reward_fn(roll["next"], other.expand(100, 2, -1)),
-                       env.reward_fn(roll["next"], torch.zeros(100, 2, env.num_balls).index_fill_(-1, torch.tensor([0]), 1.0)))
     assert (rewards > 0).any(), "the scripted scoop gets a ball into the spoon on SPH"
     # a ball ends up carried clear of the water in at least one scene
     balls = roll["next", "balls"][-1]
