@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(PY) -m torchrl_fluid.demo --out demo_output
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(PY) benchmarks/sim2d.py

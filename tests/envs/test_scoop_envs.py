@@ -221,8 +221,8 @@ def test_bad_tasks_names_and_ranges_raise():
         make_env("Scoop2D", resolution=64)
     with pytest.raises(ValueError, match="low <= high"):
         make_env("Scoop2D", distribution={"ranges": {"gravity": (50.0, 10.0)}})
-    with pytest.raises(ValueError, match="unknown range 'viscosity'"):
-        make_env("Scoop2D", distribution={"ranges": {"viscosity": (0.0, 1.0)}})
+    with pytest.raises(ValueError, match="unknown range 'softness'"):
+        make_env("Scoop2D", distribution={"ranges": {"softness": (0.0, 1.0)}})
     with pytest.raises(ValueError, match=r"within the valid range \[0.0, 100.0\]"):
         make_env("Scoop2D", distribution={"ranges": {"gravity": (10.0, 500.0)}})
     with pytest.raises(ValueError, match="resolutions must be ints"):

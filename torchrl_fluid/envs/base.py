@@ -41,6 +41,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ..sim.batching import check_command
 from ..sim.observation import DEFAULT_OBSERVATION_GRID
 from ..sim.pool import SimulatorPool2D
 from ..sim.state import DIVERGENCE_REASONS, SimState2D
@@ -256,18 +257,8 @@ class FluidScoopEnv2D(EnvBase):
         return out
 
     def _check_action(self, action) -> torch.Tensor:
-        B = self.batch_size[0]
-        if not isinstance(action, torch.Tensor):
-            raise ValueError(f"action must be a torch.Tensor of shape ({B}, 3); got {type(action).__name__}")
-        if tuple(action.shape) != (B, 3):
-            raise ValueError(f"action must have shape ({B}, 3) = (scenes, [ax, ay, a_angle]) in [-1, 1]; got {tuple(action.shape)}")
-        if not action.is_floating_point():
-            raise ValueError(f"action must be a floating-point tensor; got {action.dtype}")
-        action = action.detach().to("cpu", torch.float32)
-        if not torch.isfinite(action).all():
-            bad = torch.nonzero(~torch.isfinite(action).all(-1)).flatten().tolist()
-            raise ValueError(f"action must be finite; scenes {bad} hold NaN or inf")
-        return action.clamp(-1.0, 1.0)
+        return check_command(action, self.batch_size[0], ((-1.0,) * 3, (1.0,) * 3), what="action",
+                             columns="[ax, ay, a_angle] in [-1, 1]")
 
     def _log_divergence(self, scenes: list[int]) -> None:
         for b in scenes:

@@ -146,6 +146,6 @@ def record_episode(env, policy, path: str | Path, scene: int = 0, max_steps: int
         nxt = td.get("next")
         if bool(nxt.get("done")[scene].all()):
             break
-        td = nxt
+        td = nxt.exclude("reward")  # the next step's input: observations and done flags
     written = save_video(frames, Path(path), fps=fps)
     return written, torch.stack(tds, 0)

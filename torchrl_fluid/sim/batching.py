@@ -28,14 +28,62 @@ def scene_ids(env_ids, batch_size: int) -> list[int]:
     return sorted(t.tolist())
 
 
-class PausableScenes:
-    """Mixin for batched simulators with a per-scene Taichi ``active`` flag.
+def check_command(command, batch_size: int, bounds, what: str = "command",
+                  columns: str = "[ax, ay, a_angle]") -> torch.Tensor:
+    """Validate a (B, 3) float command and clip it to ``bounds`` = ((lo...), (hi...)).
 
-    Paused scenes keep their state and cost nothing in ``step``; ``reset``
-    resumes them. A :class:`~torchrl_fluid.sim.pool.SimulatorPool2D` uses it to
-    keep each env scene live in exactly one simulator (its episode's
-    resolution and solver).
+    Raises ValueError for a non-tensor, a wrong shape, a non-float dtype or
+    NaN/inf entries (naming the scenes); returns a contiguous float32 CPU copy.
     """
+    B = batch_size
+    if not isinstance(command, torch.Tensor):
+        raise ValueError(f"{what} must be a torch.Tensor of shape ({B}, 3); got {type(command).__name__}")
+    if tuple(command.shape) != (B, 3):
+        raise ValueError(f"{what} must have shape ({B}, 3) = (scenes, {columns}); got {tuple(command.shape)}")
+    if not command.is_floating_point():
+        raise ValueError(f"{what} must be a floating-point tensor; got {command.dtype}")
+    command = command.detach().to("cpu", torch.float32)
+    if not torch.isfinite(command).all():
+        bad = torch.nonzero(~torch.isfinite(command).all(-1)).flatten().tolist()
+        raise ValueError(f"{what} must be finite; scenes {bad} hold NaN or inf")
+    lo = torch.tensor(bounds[0], dtype=torch.float32)
+    hi = torch.tensor(bounds[1], dtype=torch.float32)
+    return torch.maximum(torch.minimum(command, hi), lo).contiguous()
+
+
+class BatchedScenes:
+    """Bookkeeping shared by the batched 2D simulators (needs ``B``, ``_has_reset``,
+    ``_params`` and a Taichi per-scene ``active`` field).
+
+    * which scenes a reset or pause names (:func:`scene_ids`);
+    * the parameters in force per scene, updated row-wise at partial resets;
+    * pausing: paused scenes keep their state and cost nothing in ``step``;
+      ``reset`` resumes them. A :class:`~torchrl_fluid.sim.pool.SimulatorPool2D`
+      uses it to keep each env scene live in exactly one simulator.
+    """
+
+    def _scene_ids(self, env_ids) -> list[int]:
+        return scene_ids(env_ids, self.B)
+
+    def _reset_ids(self, env_ids) -> list[int]:
+        """The scenes a reset names; the first reset must name them all."""
+        ids = self._scene_ids(env_ids)
+        if ids and not self._has_reset and len(ids) != self.B:
+            raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
+        return ids
+
+    def _store_params(self, realised, ids: torch.Tensor) -> None:
+        """Record the realised parameters of the reset scenes ``ids``."""
+        if self._params is None:
+            self._params = realised
+        else:
+            for key, value in realised.to_dict().items():
+                mine = getattr(self._params, key)
+                if mine is None:
+                    mine = torch.zeros((self.B,) + tuple(value.shape[1:]), dtype=value.dtype)
+                    setattr(self._params, key, mine)
+                mine[ids.long()] = value
+        self._has_reset = True
 
     def pause(self, env_ids) -> None:
         """Stop stepping the named scenes (``None``: all) until their next reset."""

@@ -47,7 +47,7 @@ from .runtime import ensure_taichi
 from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout as _layout
-from .batching import PausableScenes
+from .batching import BatchedScenes, check_command
 
 # Table 9 of the paper: bounds on the spoon's pose, velocity and acceleration (x, y, angle).
 TABLE9_POSITION_BOUNDS = ((0.0, 0.0, -3.0), (1.0, 1.0, 3.0))
@@ -183,7 +183,7 @@ def _is_finite(x):
 
 
 @ti.data_oriented
-class MPMSimulator2D(PausableScenes):
+class MPMSimulator2D(BatchedScenes):
     """B scenes of 2D water, balls and a spoon, stepped together.
 
     Typical use::
@@ -838,11 +838,9 @@ class MPMSimulator2D(PausableScenes):
 
         The scenes not named keep their whole state untouched.
         """
-        ids = self._scene_ids(env_ids)
+        ids = self._reset_ids(env_ids)
         if len(ids) == 0:
             return
-        if not self._has_reset and len(ids) != self.B:
-            raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
         if params is None:
             params = SceneParams2D.default(len(ids), max_balls=self.N, num_balls=min(5, self.N))
         if not isinstance(params, SceneParams2D):
@@ -862,52 +860,15 @@ class MPMSimulator2D(PausableScenes):
         )
         # keep the parameters (with the realised layout) for state() and error messages
         realised = params.replace(ball_position=init.balls[:, : self.N, :2].clone(), spoon_pose=init.spoon[:, :3].clone())
-        if self._params is None:
-            self._params = realised
-        else:
-            for key, value in realised.to_dict().items():
-                mine = getattr(self._params, key)
-                if mine is None:
-                    mine = torch.zeros((self.B,) + tuple(value.shape[1:]), dtype=value.dtype)
-                    setattr(self._params, key, mine)
-                mine[ids_t.long()] = value
-        self._has_reset = True
+        self._store_params(realised, ids_t)
 
-    def _scene_ids(self, env_ids) -> list[int]:
-        if env_ids is None:
-            return list(range(self.B))
-        t = torch.as_tensor(env_ids)
-        if t.dtype == torch.bool:
-            t = t.reshape(-1)
-            if t.numel() != self.B:
-                raise ValueError(f"a bool env_ids mask must have {self.B} entries (one per scene); got {t.numel()}")
-            return torch.nonzero(t).flatten().tolist()
-        t = t.reshape(-1).long()
-        if t.numel() and (t.min() < 0 or t.max() >= self.B):
-            raise ValueError(f"env_ids must lie in [0, {self.B - 1}]; got {t.tolist()}")
-        if t.unique().numel() != t.numel():
-            raise ValueError(f"env_ids must not repeat; got {t.tolist()}")
-        return sorted(t.tolist())
-
+    # ------------------------------------------------------------------- step
     def pool_box(self) -> tuple[float, float, float, float]:
         """(x0, x1, y0, y1) of the initial water block: y1 is the still-water level."""
         return _layout.pool_box(self.cfg)
 
-    # ------------------------------------------------------------------- step
     def _check_command(self, command) -> torch.Tensor:
-        if not isinstance(command, torch.Tensor):
-            raise ValueError(f"command must be a torch.Tensor of shape ({self.B}, 3); got {type(command).__name__}")
-        if tuple(command.shape) != (self.B, 3):
-            raise ValueError(f"command must have shape ({self.B}, 3) = (scenes, [ax, ay, a_angle]); got {tuple(command.shape)}")
-        if not command.is_floating_point():
-            raise ValueError(f"command must be a floating-point tensor; got {command.dtype}")
-        command = command.detach().to("cpu", torch.float32)
-        if not torch.isfinite(command).all():
-            bad = torch.nonzero(~torch.isfinite(command).all(-1)).flatten().tolist()
-            raise ValueError(f"command must be finite; scenes {bad} hold NaN or inf")
-        lo = torch.tensor(self.cfg.spoon_acceleration_bounds[0])
-        hi = torch.tensor(self.cfg.spoon_acceleration_bounds[1])
-        return torch.maximum(torch.minimum(command, hi), lo).contiguous()
+        return check_command(command, self.B, self.cfg.spoon_acceleration_bounds)
 
     def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
         """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
