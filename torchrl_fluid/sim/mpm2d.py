@@ -48,6 +48,7 @@ from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout as _layout
 from .batching import BatchedScenes, check_command
+from .rigid2d import RigidBodies2D, _cross, _is_finite
 
 # Table 9 of the paper: bounds on the spoon's pose, velocity and acceleration (x, y, angle).
 TABLE9_POSITION_BOUNDS = ((0.0, 0.0, -3.0), (1.0, 1.0, 3.0))
@@ -160,30 +161,8 @@ class MPM2DConfig:
         return self.control_dt / self.num_substeps
 
 
-@ti.func
-def _cross(a, b):
-    return a[0] * b[1] - a[1] * b[0]
-
-
-@ti.func
-def _perp(a):
-    return ti.Vector([-a[1], a[0]])
-
-
-@ti.func
-def _segment_closest(p, a, b):
-    ab = b - a
-    t = ti.math.clamp((p - a).dot(ab) / ti.max(ab.dot(ab), 1e-12), 0.0, 1.0)
-    return a + t * ab
-
-
-@ti.func
-def _is_finite(x):
-    return (x == x) and (ti.abs(x) < 1e30)
-
-
 @ti.data_oriented
-class MPMSimulator2D(BatchedScenes):
+class MPMSimulator2D(RigidBodies2D, BatchedScenes):
     """B scenes of 2D water, balls and a spoon, stepped together.
 
     Typical use::
@@ -275,74 +254,7 @@ class MPMSimulator2D(BatchedScenes):
         self.s_aabb = ti.Vector.field(4, f32, shape=B)
         self.s_impulse = ti.Vector.field(3, f32, shape=B)  # water impulse on the spoon (x, y, angular)
 
-    # ------------------------------------------------------------ spoon geometry
-    @ti.func
-    def _spoon_points(self, b):
-        sh = self.s_shape[b]
-        w, h, s, f = sh[0], sh[1], sh[2], sh[3]
-        p0 = ti.Vector([-0.5 * w, 0.0])
-        p1 = ti.Vector([0.5 * w, 0.0])
-        pl = ti.Vector([-0.5 * w + (s - f) * h, h])
-        pr = ti.Vector([0.5 * w + (s + f) * h, h])
-        return p0, p1, pl, pr
-
-    @ti.func
-    def _spoon_sdf(self, b, pw):
-        """Signed distance and outward world normal of the spoon at world point ``pw``."""
-        pose = self.s_pose[b]
-        c, s = ti.cos(pose[2]), ti.sin(pose[2])
-        d = pw - ti.Vector([pose[0], pose[1]])
-        pl_ = ti.Vector([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
-        p0, p1, pl, pr = self._spoon_points(b)
-        q = _segment_closest(pl_, p0, p1)
-        best = (pl_ - q).norm_sqr()
-        q2 = _segment_closest(pl_, p0, pl)
-        d2 = (pl_ - q2).norm_sqr()
-        if d2 < best:
-            best, q = d2, q2
-        q3 = _segment_closest(pl_, p1, pr)
-        d3 = (pl_ - q3).norm_sqr()
-        if d3 < best:
-            best, q = d3, q3
-        dist = ti.sqrt(best)
-        nl = ti.Vector([0.0, 1.0])
-        if dist > 1e-9:
-            nl = (pl_ - q) / dist
-        nw = ti.Vector([c * nl[0] - s * nl[1], s * nl[0] + c * nl[1]])
-        return dist - 0.5 * self.s_shape[b][4], nw
-
-    @ti.func
-    def _spoon_point_velocity(self, b, pw):
-        pose, vel = self.s_pose[b], self.s_vel[b]
-        r = pw - ti.Vector([pose[0], pose[1]])
-        return ti.Vector([vel[0] - vel[2] * r[1], vel[1] + vel[2] * r[0]])
-
-    @ti.func
-    def _in_spoon_aabb(self, b, p):
-        a = self.s_aabb[b]
-        return p[0] >= a[0] and p[0] <= a[1] and p[1] >= a[2] and p[1] <= a[3]
-
-    @ti.func
-    def _spoon_extent(self, b, angle):
-        """Bounds (lo, hi) of the spoon's centre-line points, rotated by ``angle``, relative to its origin."""
-        c, s = ti.cos(angle), ti.sin(angle)
-        p0, p1, pl, pr = self._spoon_points(b)
-        lo = ti.Vector([1e9, 1e9])
-        hi = ti.Vector([-1e9, -1e9])
-        for q in ti.static([p0, p1, pl, pr]):
-            w = ti.Vector([c * q[0] - s * q[1], s * q[0] + c * q[1]])
-            lo = ti.min(lo, w)
-            hi = ti.max(hi, w)
-        return lo, hi
-
-    @ti.func
-    def _update_spoon_aabb(self, b):
-        pose = self.s_pose[b]
-        lo, hi = self._spoon_extent(b, pose[2])
-        margin = 0.5 * self.s_shape[b][4] + 2.5 * self.dx
-        self.s_aabb[b] = ti.Vector([pose[0] + lo[0] - margin, pose[0] + hi[0] + margin,
-                                    pose[1] + lo[1] - margin, pose[1] + hi[1] + margin])
-
+    # (spoon geometry, kinematics and ball contacts: rigid2d.RigidBodies2D)
     # --------------------------------------------------------------- substeps
     @ti.func
     def _begin_control_step(self, b):
@@ -351,37 +263,6 @@ class MPMSimulator2D(BatchedScenes):
             self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
             for c in ti.static(range(3)):
                 self.bcontact[b, k, c] = 0
-
-    @ti.func
-    def _spoon_kinematics(self, b, dt):
-        vlo = ti.Vector(self._vel_lo)
-        vhi = ti.Vector(self._vel_hi)
-        plo = ti.Vector(self._pos_lo)
-        phi = ti.Vector(self._pos_hi)
-        vel = ti.min(ti.max(self.s_vel[b] + dt * self.s_cmd[b], vlo), vhi)
-        pose = self.s_pose[b] + dt * vel
-        for d in ti.static(range(3)):
-            if pose[d] < plo[d]:
-                pose[d] = plo[d]
-                vel[d] = ti.max(vel[d], 0.0)
-            if pose[d] > phi[d]:
-                pose[d] = phi[d]
-                vel[d] = ti.min(vel[d], 0.0)
-        # The tank stops the spoon short of its walls, floor and ceiling. The gap (three cells)
-        # is wide enough for MPM water to flow out through it: a thinner one traps water
-        # against the wall, where a kinematic spoon can compress it without bound.
-        lo, hi = self._spoon_extent(b, pose[2])
-        gap = 0.5 * self.s_shape[b][4] + 3.0 * self.dx
-        for d in ti.static(range(2)):
-            if pose[d] + lo[d] < self.wall_lo + gap:
-                pose[d] = self.wall_lo + gap - lo[d]
-                vel[d] = ti.max(vel[d], 0.0)
-            if pose[d] + hi[d] > self.wall_hi - gap:
-                pose[d] = self.wall_hi - gap - hi[d]
-                vel[d] = ti.min(vel[d], 0.0)
-        self.s_pose[b] = pose
-        self.s_vel[b] = vel
-        self._update_spoon_aabb(b)
 
     @ti.func
     def _grid_box_from_particles(self, b):
@@ -577,94 +458,6 @@ class MPMSimulator2D(BatchedScenes):
         if ti.static(owned):
             pb = self.pbox[b]
             self.pbox[b] = ti.Vector([ti.min(pb[0], xn[0]), ti.max(pb[1], xn[0]), ti.min(pb[2], xn[1]), ti.max(pb[3], xn[1])])
-
-    @ti.func
-    def _resolve_static_contact(self, b, k, nrm, pen, vs, kind: ti.template()):
-        """Impulse and projection of ball k against a kinematic body (wall, spoon) moving at vs."""
-        r = self.br[b, k]
-        m = self.bmass[b, k]
-        inertia = 0.5 * m * r * r
-        rc = -r * nrm
-        V = self.bv[b, k]
-        om = self.bomega[b, k]
-        vrel = V + om * _perp(rc) - vs
-        vn = vrel.dot(nrm)
-        if vn < 0.0:
-            jn = -(1.0 + self.cfg.restitution) * vn * m
-            t = _perp(nrm)
-            vt = vrel.dot(t)
-            kt = 1.0 / m + r * r / inertia
-            jt = ti.math.clamp(-vt / kt, -self.cfg.friction * jn, self.cfg.friction * jn)
-            V += (jn * nrm + jt * t) / m
-            om += _cross(rc, jt * t) / inertia
-        self.bv[b, k] = V
-        self.bomega[b, k] = om
-        self.bx[b, k] = self.bx[b, k] + pen * nrm
-        self.bcontact[b, k, kind] = 1
-
-    @ti.func
-    def _rigid_step(self, b, dt):
-        for k in range(self.N):
-            if self.bactive[b, k] == 1:
-                c = self.bx[b, k]
-                r = self.br[b, k]
-                zero = ti.Vector([0.0, 0.0])
-                if c[0] - r < self.wall_lo:
-                    self._resolve_static_contact(b, k, ti.Vector([1.0, 0.0]), self.wall_lo - (c[0] - r), zero, 0)
-                if c[0] + r > self.wall_hi:
-                    self._resolve_static_contact(b, k, ti.Vector([-1.0, 0.0]), c[0] + r - self.wall_hi, zero, 0)
-                c = self.bx[b, k]
-                if c[1] - r < self.wall_lo:
-                    self._resolve_static_contact(b, k, ti.Vector([0.0, 1.0]), self.wall_lo - (c[1] - r), zero, 0)
-                if c[1] + r > self.wall_hi:
-                    self._resolve_static_contact(b, k, ti.Vector([0.0, -1.0]), c[1] + r - self.wall_hi, zero, 0)
-                c = self.bx[b, k]
-                if self._in_spoon_aabb(b, c):
-                    phi, nrm = self._spoon_sdf(b, c)
-                    if phi < r:
-                        vs = self._spoon_point_velocity(b, c - phi * nrm)
-                        self._resolve_static_contact(b, k, nrm, r - phi, vs, 2)
-        for k in range(self.N):
-            for l in range(k + 1, self.N):
-                if self.bactive[b, k] == 1 and self.bactive[b, l] == 1:
-                    d = self.bx[b, l] - self.bx[b, k]
-                    rk, rl = self.br[b, k], self.br[b, l]
-                    dist = d.norm()
-                    if dist < rk + rl and dist > 1e-9:
-                        nrm = d / dist
-                        mk, ml = self.bmass[b, k], self.bmass[b, l]
-                        ik, il = 0.5 * mk * rk * rk, 0.5 * ml * rl * rl
-                        ck, cl = rk * nrm, -rl * nrm
-                        vrel = (self.bv[b, l] + self.bomega[b, l] * _perp(cl)) - (self.bv[b, k] + self.bomega[b, k] * _perp(ck))
-                        vn = vrel.dot(nrm)
-                        if vn < 0.0:
-                            jn = -(1.0 + self.cfg.restitution) * vn / (1.0 / mk + 1.0 / ml)
-                            t = _perp(nrm)
-                            vt = vrel.dot(t)
-                            kt = 1.0 / mk + 1.0 / ml + rk * rk / ik + rl * rl / il
-                            jt = ti.math.clamp(-vt / kt, -self.cfg.friction * jn, self.cfg.friction * jn)
-                            imp = jn * nrm + jt * t
-                            self.bv[b, l] = self.bv[b, l] + imp / ml
-                            self.bv[b, k] = self.bv[b, k] - imp / mk
-                            self.bomega[b, l] = self.bomega[b, l] + _cross(cl, jt * t) / il
-                            self.bomega[b, k] = self.bomega[b, k] - _cross(ck, jt * t) / ik
-                        pen = rk + rl - dist
-                        wk = (1.0 / mk) / (1.0 / mk + 1.0 / ml)
-                        self.bx[b, k] = self.bx[b, k] - wk * pen * nrm
-                        self.bx[b, l] = self.bx[b, l] + (1.0 - wk) * pen * nrm
-                        self.bcontact[b, k, 1] = 1
-                        self.bcontact[b, l, 1] = 1
-        for k in range(self.N):
-            if self.bactive[b, k] == 1:
-                V = self.bv[b, k]
-                if not (_is_finite(V[0]) and _is_finite(V[1]) and _is_finite(self.bomega[b, k])):
-                    self.diverged[b] = 4
-                    self.bv[b, k] = ti.Vector([0.0, 0.0])
-                    self.bomega[b, k] = 0.0
-                elif V.norm_sqr() > self.speed_limit * self.speed_limit:
-                    self.diverged[b] = 4
-                self.bx[b, k] = ti.min(ti.max(self.bx[b, k] + dt * self.bv[b, k], 0.0), 1.0)
-                self.btheta[b, k] = self.btheta[b, k] + dt * self.bomega[b, k]
 
     # ------------------------------------------------- owned layout (CPU): one launch
     @ti.kernel

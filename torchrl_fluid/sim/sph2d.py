@@ -57,7 +57,7 @@ from .state import SimState2D, SimulationDiverged
 from . import layout as _layout
 from . import sph_boundary as _bnd
 from .sph_kernels import cubic_dw, cubic_w
-from .sph_rigid import RigidBodies2D, _cross, _is_finite, _perp, _rotate
+from .rigid2d import RigidBodies2D, _cross, _is_finite, _perp, _rotate
 from .mpm2d import TABLE9_ACCELERATION_BOUNDS, TABLE9_POSITION_BOUNDS, TABLE9_VELOCITY_BOUNDS
 
 RESOLUTION_RANGE = (32, 1024)

@@ -1,9 +1,9 @@
-"""The rigid side of the 2D SPH scenes: spoon geometry and kinematics, ball contacts (Taichi funcs).
+"""The rigid side of the 2D scenes: spoon geometry and kinematics, ball contacts (Taichi funcs).
 
-A mixin of :class:`~torchrl_fluid.sim.sph2d.SPHSimulator2D`, kept apart so the
-solver module holds the fluid. The formulas are those of the MPM solver
-(:mod:`torchrl_fluid.sim.mpm2d`), so a spoon command and a ball contact mean
-the same on both. The host class provides the fields ``s_pose, s_vel, s_cmd,
+A mixin of both 2D solvers (:class:`~torchrl_fluid.sim.mpm2d.MPMSimulator2D`
+and :class:`~torchrl_fluid.sim.sph2d.SPHSimulator2D`), so each solver module
+holds only its fluid, and a spoon command and a ball contact mean the same on
+both. The host class provides the fields ``s_pose, s_vel, s_cmd,
 s_shape, s_aabb`` (spoon), ``bx, bv, btheta, bomega, br, bmass, bactive,
 bcontact`` (balls), ``diverged``, and ``N, dx, wall_lo, wall_hi, speed_limit,
 cfg, _vel_lo, _vel_hi, _pos_lo, _pos_hi``.
