@@ -72,6 +72,22 @@ class BatchedScenes:
             raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
         return ids
 
+    def _checked_params(self, params, n: int):
+        """``params`` for ``n`` reset scenes (default values when None), validated against
+        this simulator's limits (needs ``N``, ``cfg``, ``min_thickness``, ``min_radius``)."""
+        from .params import SceneParams2D
+
+        if params is None:
+            params = SceneParams2D.default(n, max_balls=self.N, num_balls=min(5, self.N))
+        if not isinstance(params, SceneParams2D):
+            raise ValueError(f"params must be a SceneParams2D; got {type(params).__name__}")
+        if params.n != n:
+            raise ValueError(f"params describe {params.n} scenes but {n} scenes are being reset")
+        return params.validate(
+            self.N, min_thickness=self.min_thickness, max_stiffness=self.cfg.max_stiffness,
+            max_gravity=self.cfg.max_gravity, min_radius=self.min_radius,
+        )
+
     def _store_params(self, realised, ids: torch.Tensor) -> None:
         """Record the realised parameters of the reset scenes ``ids``."""
         if self._params is None:

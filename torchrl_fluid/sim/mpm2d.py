@@ -634,16 +634,7 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
         ids = self._reset_ids(env_ids)
         if len(ids) == 0:
             return
-        if params is None:
-            params = SceneParams2D.default(len(ids), max_balls=self.N, num_balls=min(5, self.N))
-        if not isinstance(params, SceneParams2D):
-            raise ValueError(f"params must be a SceneParams2D; got {type(params).__name__}")
-        if params.n != len(ids):
-            raise ValueError(f"params describe {params.n} scenes but {len(ids)} scenes are being reset")
-        params = params.validate(
-            self.N, min_thickness=self.min_thickness, max_stiffness=self.cfg.max_stiffness,
-            max_gravity=self.cfg.max_gravity, min_radius=self.min_radius,
-        )
+        params = self._checked_params(params, len(ids))
         init = _layout.initial_layout(self.cfg, params, self.P, generator=generator)
         ids_t = torch.as_tensor(ids, dtype=torch.int32)
         scal = torch.stack([params.gravity, params.stiffness], -1).float().contiguous()
