@@ -28,6 +28,21 @@ def scene_ids(env_ids, batch_size: int) -> list[int]:
     return sorted(t.tolist())
 
 
+def raise_if_diverged(sim, reasons: dict) -> None:
+    """Raise SimulationDiverged for the first flagged scene when ``sim.cfg.on_divergence == "raise"``.
+
+    ``sim`` needs a Taichi per-scene ``diverged`` field (a reason code, 0 when
+    alive), ``cfg.on_divergence`` and ``scene_parameters(b)``; ``reasons`` maps
+    the solver's codes to words.
+    """
+    from .state import SimulationDiverged
+
+    flags = sim.diverged.to_torch()
+    if sim.cfg.on_divergence == "raise" and (flags != 0).any():
+        b = int(torch.nonzero(flags).flatten()[0])
+        raise SimulationDiverged(b, reasons.get(int(flags[b]), "unknown"), sim.scene_parameters(b))
+
+
 def check_command(command, batch_size: int, bounds, what: str = "command",
                   columns: str = "[ax, ay, a_angle]") -> torch.Tensor:
     """Validate a (B, 3) float command and clip it to ``bounds`` = ((lo...), (hi...)).

@@ -47,7 +47,7 @@ from .runtime import ensure_taichi
 from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged, DIVERGENCE_REASONS
 from . import layout as _layout
-from .batching import BatchedScenes, check_command
+from .batching import raise_if_diverged, BatchedScenes, check_command
 from .rigid2d import RigidBodies2D, _cross, _is_finite
 
 # Table 9 of the paper: bounds on the spoon's pose, velocity and acceleration (x, y, angle).
@@ -680,10 +680,7 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
         self._check_divergence()
 
     def _check_divergence(self):
-        flags = self.diverged.to_torch()
-        if self.cfg.on_divergence == "raise" and (flags != 0).any():
-            b = int(torch.nonzero(flags).flatten()[0])
-            raise SimulationDiverged(b, DIVERGENCE_REASONS.get(int(flags[b]), "unknown"), self.scene_parameters(b))
+        raise_if_diverged(self, DIVERGENCE_REASONS)
 
     def scene_parameters(self, b: int) -> dict:
         """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""

@@ -38,7 +38,7 @@ from dataclasses import asdict
 import taichi as ti
 import torch
 
-from .batching import scene_ids
+from .batching import raise_if_diverged, scene_ids
 from .config3d import MPM3DConfig
 from .params3d import DEFAULT_BALL_RADIUS_3D, SceneParams3D
 from .runtime import ensure_taichi
@@ -997,10 +997,7 @@ class MPMSimulator3D:
         self._check_divergence()
 
     def _check_divergence(self):
-        flags = self.diverged.to_torch()
-        if self.cfg.on_divergence == "raise" and (flags != 0).any():
-            b = int(torch.nonzero(flags).flatten()[0])
-            raise SimulationDiverged(b, DIVERGENCE_REASONS.get(int(flags[b]), "unknown"), self.scene_parameters(b))
+        raise_if_diverged(self, DIVERGENCE_REASONS)
 
     def scene_parameters(self, b: int) -> dict:
         """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""

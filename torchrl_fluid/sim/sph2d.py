@@ -51,7 +51,7 @@ import torch
 
 from .params import SceneParams2D, VALID_RANGES
 from .runtime import ensure_taichi
-from .batching import BatchedScenes, check_command
+from .batching import raise_if_diverged, BatchedScenes, check_command
 from .spoon import balls_in_spoon
 from .state import SimState2D, SimulationDiverged
 from . import layout as _layout
@@ -830,10 +830,7 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         self._check_divergence()
 
     def _check_divergence(self):
-        flags = self.diverged.to_torch()
-        if self.cfg.on_divergence == "raise" and (flags != 0).any():
-            b = int(torch.nonzero(flags).flatten()[0])
-            raise SimulationDiverged(b, SPH_DIVERGENCE_REASONS.get(int(flags[b]), "unknown"), self.scene_parameters(b))
+        raise_if_diverged(self, SPH_DIVERGENCE_REASONS)
 
     def scene_parameters(self, b: int) -> dict:
         """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""
