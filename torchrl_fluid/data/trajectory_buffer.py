@@ -247,6 +247,29 @@ class TrajectoryReplayBuffer:
         self.num_relabeled += relabeled
         return {"inserted": int(td.shape[0]), "relabeled": relabeled}
 
+    # ------------------------------------------------------------- checkpoint
+    def state_dict(self) -> dict:
+        """Everything a resumed run needs: the stored trajectories, write cursor, ids, counters, HER's RNG."""
+        her_gen = self.her.generator if self.her is not None else None
+        return {
+            "rb": self.rb.state_dict(), "schema": self._schema, "next_id": self._next_id,
+            "num_inserted": self.num_inserted, "num_relabeled": self.num_relabeled,
+            "her_generator": her_gen.get_state() if her_gen is not None else None,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` into a buffer built with the same arguments."""
+        saved = int(state["rb"].get("_storage", {}).get("_len", 0))
+        if saved > self.capacity:
+            raise ValueError(f"the saved buffer holds {saved} trajectories; this buffer's capacity is {self.capacity}")
+        self.rb.load_state_dict(state["rb"])
+        self._schema = state["schema"]
+        self._next_id = int(state["next_id"])
+        self.num_inserted = int(state["num_inserted"])
+        self.num_relabeled = int(state["num_relabeled"])
+        if state.get("her_generator") is not None and self.her is not None and self.her.generator is not None:
+            self.her.generator.set_state(state["her_generator"])
+
     # ------------------------------------------------------------------ sample
     def sample(self, num_trajectories: int, steps_per_trajectory: int) -> TensorDict:
         """M trajectories: their L random valid steps and their first T tuples.

@@ -123,6 +123,11 @@ class MetaSACAgent(nn.Module):
         return AdaptivePolicy(self.actor, self.context_encoder, self.config.context_length, self.config.z_key,
                               online=online, sample_z=sample_z, reset_on_init=reset_on_init)
 
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """Load a saved agent; SACLoss registers its target-entropy buffer lazily, so make it exist first."""
+        _ = self.loss_module.sac_loss.target_entropy
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+
     def update(self, batch) -> dict:
         """One gradient step on every loss term and a soft target update; returns the scalars."""
         losses = self.loss_module(batch)

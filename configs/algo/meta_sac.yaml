@@ -1,0 +1,16 @@
+# SAC with the parameter encoder q(z | tuples) (paper 4.2-4.3); Table 5 widths.
+name: meta_sac
+use_context: true
+task_representation: true  # good balls first (4.4.1)
+agent:
+  latent_dim: 20
+  context_length: 8
+  actor_cells: [300, 300, 300]
+  critic_cells: [300, 300, 300]
+  encoder_cells: [200, 200, 200]
+  kl_weight: 0.1
+  gamma: 0.99
+  tau: 0.005
+  lr: 3.0e-4
+  encoder_lr: 3.0e-4
+  alpha_init: 1.0

@@ -1,0 +1,12 @@
+# @package _global_
+# Table 6 baseline: standard SAC (no z) trained on one fixed simulator (the middle of the paper's
+# ranges), evaluated on the unseen randomised ones like every method.
+defaults:
+  - override /algo: sac
+variant: sac_fixed
+env:
+  distribution:
+    ranges: {}
+    fixed: {gravity: 40.0, stiffness: 750.0, density_ratio: 0.9}
+evaluation:
+  ranges: paper            # evaluate on the paper's ranges, not the training distribution

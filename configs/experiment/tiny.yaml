@@ -1,0 +1,36 @@
+# @package _global_
+# Seconds-long runs for the tests: 64^2 simulators, 10-step episodes, small networks.
+env:
+  max_steps: 10
+  obs_grid: [16, 16]
+  distribution:
+    resolutions: [64]
+algo:
+  agent:
+    context_length: 4
+    latent_dim: 4
+    actor_cells: [32, 32]
+    critic_cells: [32, 32]
+    encoder_cells: [32, 32]
+buffer:
+  capacity: 64
+encoder:
+  num_fields: 64
+  epochs: 1
+  env_batch_size: 2
+  episode_steps: 10
+train:
+  env_batch_size: 2
+  total_frames: 80
+  random_iterations: 1
+  updates_per_iteration: 3
+  num_trajectories: 4
+  steps_per_trajectory: 2
+  eval_every: 2
+  eval_simulators: 1
+evaluation:
+  num_simulators: 1
+  trials: 1
+  batch_size: 2
+video:
+  size: 96

@@ -1,0 +1,3 @@
+backend: csv
+mode: disabled
+project: torchrl_fluid

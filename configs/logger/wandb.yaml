@@ -1,0 +1,3 @@
+backend: wandb
+mode: offline              # offline (default: wandb sync later), online, disabled
+project: torchrl_fluid

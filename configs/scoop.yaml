@@ -1,0 +1,52 @@
+# recipes/scoop.py: meta-RL SAC on solid scooping (paper section 5.1, Table 6).
+# Groups: env, algo, buffer, collector, logger, encoder; experiment=<name> applies a preset last.
+# Defaults are the CPU config: 64^2 MPM simulators (the paper trains at 128-192), a 32x32 observation.
+defaults:
+  - env: scoop2d
+  - algo: meta_sac
+  - buffer: trajectory
+  - collector: single
+  - logger: wandb
+  - encoder: pretrain
+  - _self_
+  - experiment: null
+
+exp_name: scoop
+variant: meta_sac           # which method (experiment presets set it: sac_random, sac_fixed, no_her, ...)
+seed: 0
+torch_threads: null        # null: torch's default; 1 makes a run bit-reproducible
+taichi:
+  arch: cpu                # cuda on a GPU machine
+  num_threads: null        # null: all cores
+resume: true               # continue from <run dir>/checkpoint.pt when it exists
+
+train:
+  env_batch_size: 8        # scenes simulated together; one episode each per iteration
+  total_frames: 240000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
+  random_iterations: 2     # first iterations act uniformly at random (fills the buffer)
+  updates_per_iteration: 300
+  num_trajectories: 32     # trajectories per update batch (M) ...
+  steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples
+  eval_every: 10           # iterations between short evaluations (0: only at the end)
+  eval_simulators: 4
+  checkpoint_every: 1      # iterations between checkpoints
+  max_wall_hours: 2.0      # stop (checkpointed, resumable) after this long
+
+evaluation:                # the final protocol (paper Tables 6/7): unseen simulators x trials
+  num_simulators: 20
+  trials: 3
+  seed: 12345
+  batch_size: 4
+  ranges: train            # train: the training distribution; paper: the paper's ranges (for sac_fixed)
+  transfer: []             # extra settings, e.g. [{resolutions: [512]}, {solvers: [sph]}]
+
+video:
+  enabled: true
+  size: 320
+  fps: 30
+
+hydra:
+  run:
+    dir: runs/${exp_name}/${variant}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,195 @@
+"""Train the paper's controller on solid scooping (section 5.1) and evaluate it as Table 6 does.
+
+    python recipes/scoop.py                                  # the CPU default (configs/scoop.yaml)
+    python recipes/scoop.py experiment=sac_random            # a Table 6 baseline
+    python recipes/scoop.py logger.mode=online taichi.arch=cuda train.env_batch_size=32
+    python recipes/scoop.py hydra.run.dir=runs/scoop/my_run  # run again: resumes from its checkpoint
+
+Reads top to bottom: runtime and seeds, logger, velocity encoder, env, agent,
+replay buffer, collector, (resume), the loop (collect whole episodes, extend the
+buffer, update, log, evaluate, checkpoint), then the final evaluation protocol
+beside the scripted baseline, a video and the training curves. Everything it
+composes lives in :mod:`torchrl_fluid`; copy this file to change the loop.
+``recipes/targeted_scoop.py`` runs the same loop on targeted scooping.
+"""
+from __future__ import annotations
+
+import json
+import random
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_fluid.envs import comparison_table, evaluate, record_episode
+from torchrl_fluid.sim import init_taichi
+from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_buffer,
+                                    make_collector, make_env, make_scripted_policy, plot_curves, resolve_encoder,
+                                    rng_state, save_checkpoint, set_rng_state)
+
+CURVES = ["train/episode_return", "train/metric", "train/loss_qvalue", "train/loss_actor", "train/alpha", "eval/metric"]
+
+
+def iteration_seed(seed: int, iteration: int) -> int:
+    """The env seed of an iteration's episodes: a resumed run draws the same simulators."""
+    return int(seed) * 1_000_003 + int(iteration)
+
+
+def eval_env_config(cfg: DictConfig) -> dict:
+    """The env config the evaluation draws its unseen simulators from."""
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    if cfg.evaluation.get("ranges", "train") == "paper":  # e.g. SAC trained on one fixed simulator
+        env_cfg["distribution"]["ranges"] = None
+        env_cfg["distribution"]["fixed"] = {}
+    return env_cfg
+
+
+def train(cfg: DictConfig) -> dict:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    # ---- runtime and seeds
+    if cfg.torch_threads:
+        torch.set_num_threads(int(cfg.torch_threads))
+    init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+    ckpt_path = run_dir / "checkpoint.pt"
+    ckpt = load_checkpoint(ckpt_path) if cfg.resume and ckpt_path.is_file() else None
+
+    # ---- logger (wandb offline by default, CSV always)
+    logger = RunLogger(run_dir, f"{cfg.exp_name}-{cfg.variant}", cfg.logger.backend, cfg.logger.mode,
+                       cfg.logger.project, run_id=ckpt["logger_run_id"] if ckpt else None,
+                       config=OmegaConf.to_container(cfg, resolve=True))
+
+    # ---- velocity encoder (pretrained into the run folder unless encoder.path is given), env, agent
+    encoder_path = resolve_encoder(cfg.encoder, cfg.env, run_dir, cfg.seed)
+    task_repr = bool(cfg.algo.task_representation)
+    B = int(cfg.train.env_batch_size)
+    env = make_env(cfg.env, B, cfg.seed, encoder_path, task_repr)
+    agent = make_agent(cfg.algo, env)
+    buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
+    policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
+    eval_policy = agent.policy(online=True)
+
+    # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
+    iteration, frames = 0, 0
+    if ckpt:
+        agent.load_state_dict(ckpt["agent"])
+        agent.optimizer.load_state_dict(ckpt["optimizer"])
+        buffer.load_state_dict(ckpt["buffer"])
+        iteration, frames = int(ckpt["iteration"]), int(ckpt["frames"])
+        print(f"resumed {ckpt_path} at iteration {iteration} ({frames} frames)")
+
+    # ---- collector: one whole episode per scene per batch
+    frames_per_batch = B * env.max_steps
+    total_frames = int(cfg.train.total_frames)
+    remaining = max(total_frames - frames, frames_per_batch)
+    random_frames = max(int(cfg.train.random_iterations) * frames_per_batch - frames, 0)
+    collector = make_collector(cfg.collector, env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr), policy,
+                               frames_per_batch, remaining, env=env, init_random_frames=random_frames)
+    if ckpt:
+        set_rng_state(ckpt["rng"])  # after the collector's construction, which draws from the RNG
+    collector.set_seed(iteration_seed(cfg.seed, iteration))
+
+    eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
+
+    def run_protocol(num_simulators, trials, label, pol, env_=eval_env):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return evaluate(env_, pol, num_simulators=num_simulators, trials=trials,
+                            seed=int(cfg.evaluation.seed), label=label)
+
+    # ---- the loop
+    start, deadline = time.time(), time.time() + 3600.0 * float(cfg.train.max_wall_hours)
+    bar = tqdm(total=total_frames, initial=frames, unit="frames", dynamic_ncols=True, desc=f"{cfg.exp_name}/{cfg.variant}")
+    t_collect = time.time()
+    for batch in (collector if frames < total_frames else ()):  # a finished run only re-evaluates
+        collect_s = time.time() - t_collect
+        t0 = time.time()
+        stats = buffer.extend(batch)
+        losses = []
+        for _ in range(int(cfg.train.updates_per_iteration)):
+            sample = buffer.sample(int(cfg.train.num_trajectories), int(cfg.train.steps_per_trajectory))
+            losses.append(agent.update(sample))
+        update_s = time.time() - t0
+        collector.update_policy_weights_()
+        iteration += 1
+        frames += batch.numel()
+        last = batch[:, -1]["next"]
+        metrics = {
+            "train/episode_return": float(batch["next", "reward"].sum(-2).mean()),
+            "train/metric": float(env.episode_metric(last).mean()),
+            "train/relabeled": stats["relabeled"],
+            "train/buffer_trajectories": len(buffer),
+            "time/collect_s": collect_s, "time/update_s": update_s,
+        }
+        for key in losses[0] if losses else ():
+            metrics[f"train/{key}"] = float(np.mean([m[key] for m in losses]))
+        metrics["train/alpha"] = float(agent.loss_module.sac_loss.log_alpha.detach().exp())
+        if cfg.train.eval_every and iteration % int(cfg.train.eval_every) == 0:
+            res = run_protocol(int(cfg.train.eval_simulators), 1, cfg.variant, eval_policy)
+            metrics["eval/metric"] = res.mean
+        logger.log_scalars(metrics, step=frames)
+        bar.update(batch.numel())
+        bar.set_postfix(ret=f"{metrics['train/episode_return']:.2f}", metric=f"{metrics['train/metric']:.2f}",
+                        collect=f"{collect_s:.0f}s", update=f"{update_s:.0f}s")
+        collector.set_seed(iteration_seed(cfg.seed, iteration))
+        done = frames >= total_frames or time.time() > deadline
+        if done or iteration % int(cfg.train.checkpoint_every) == 0:
+            save_checkpoint({
+                "iteration": iteration, "frames": frames, "agent": agent.state_dict(),
+                "optimizer": agent.optimizer.state_dict(), "buffer": buffer.state_dict(), "rng": rng_state(),
+                "logger_run_id": logger.run_id, "config": OmegaConf.to_container(cfg, resolve=True),
+                "encoder_path": str(encoder_path),
+            }, ckpt_path)
+        if done:
+            break
+        t_collect = time.time()
+    bar.close()
+    collector.shutdown()
+    train_hours = (time.time() - start) / 3600.0
+
+    # ---- final evaluation: the protocol for the agent and the scripted baseline, transfer settings
+    ev = cfg.evaluation
+    results = [run_protocol(int(ev.num_simulators), int(ev.trials), cfg.variant, eval_policy),
+               run_protocol(int(ev.num_simulators), int(ev.trials), "scripted", make_scripted_policy(eval_env))]
+    for setting in ev.transfer:
+        env_cfg = eval_env_config(cfg)
+        env_cfg["distribution"].update(OmegaConf.to_container(setting, resolve=True))
+        tenv = make_env(env_cfg, int(ev.batch_size), cfg.seed, encoder_path, task_repr)
+        tag = ",".join(f"{k}={v}" for k, v in OmegaConf.to_container(setting).items())
+        results.append(run_protocol(int(ev.num_simulators), int(ev.trials), f"{cfg.variant} [{tag}]", eval_policy, tenv))
+    table = comparison_table(results)
+    (run_dir / "results.md").write_text(table + "\n\n" + results[0].table() + "\n")
+    summary = {"run_dir": str(run_dir), "iterations": iteration, "frames": frames,
+               "train_hours": round(train_hours, 3), "results": [r.summary() for r in results]}
+    (run_dir / "results.json").write_text(json.dumps(summary, indent=2))
+    logger.log_scalars({f"final/{r.label}": r.mean for r in results}, step=frames)
+
+    # ---- video and curves
+    if cfg.video.enabled:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            video, _ = record_episode(eval_env, eval_policy, run_dir / "videos" / f"{cfg.variant}.mp4",
+                                      size=int(cfg.video.size), fps=int(cfg.video.fps))
+        logger.log_video_file("eval/video", video, step=frames)
+        summary["video"] = str(video)
+    png = plot_curves(logger, CURVES, run_dir / "curves.png", title=f"{cfg.exp_name} / {cfg.variant}")
+    summary["curves"] = str(png) if png else None
+    logger.finish()
+    print(table)
+    print(json.dumps(summary))
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path="../configs", config_name="scoop")
+def main(cfg: DictConfig) -> None:
+    train(cfg)
+
+
+if __name__ == "__main__":
+    main()

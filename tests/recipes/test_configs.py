@@ -1,0 +1,84 @@
+"""Every combination of the config groups composes (hydra's compose API), and the presets mean what they say."""
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+GROUPS = ("env", "algo", "buffer", "collector", "logger", "encoder")
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONFIGS / group).glob("*.yaml"))
+
+
+EXPERIMENTS = [None, *options("experiment")]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def hydra_dir():
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        yield
+
+
+def test_groups_exist():
+    assert options("env") == ["scoop2d", "targeted_scoop2d"]
+    assert options("algo") == ["meta_sac", "sac"]
+    assert set(options("experiment")) >= {"demo", "tiny", "sac_random", "sac_fixed", "no_her", "no_task_repr"}
+    assert set(options("collector")) == {"single", "multi", "ray"}
+
+
+@pytest.mark.parametrize("config_name", ["scoop", "targeted_scoop"])
+def test_every_combination_composes(config_name):
+    """All env x algo x buffer x experiment combinations (the groups presets override), then each option of
+    the leaf groups (collector, logger, encoder: no preset touches them, so they compose independently)."""
+    core = list(itertools.product(options("env"), options("algo"), options("buffer"), EXPERIMENTS))
+    runs = [[f"env={e}", f"algo={a}", f"buffer={b}"] + ([f"experiment={x}"] if x else []) for e, a, b, x in core]
+    runs += [[f"{g}={o}"] for g in ("collector", "logger", "encoder") for o in options(g)]
+    for overrides in runs:
+        cfg = compose(config_name=config_name, overrides=overrides)
+        resolved = OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+        assert resolved["env"]["name"] in ("Scoop2D", "TargetedScoop2D")
+        assert resolved["train"]["total_frames"] > 0
+        for o in overrides:
+            group, option = o.split("=")
+            if group == "env":
+                assert resolved["env"]["name"] == {"scoop2d": "Scoop2D", "targeted_scoop2d": "TargetedScoop2D"}[option]
+    assert len(core) == 2 * 2 * 2 * len(EXPERIMENTS)
+
+
+@pytest.mark.parametrize("config_name", ["pretrain_encoder", "evaluate", "render"])
+def test_other_recipes_compose(config_name):
+    cfg = compose(config_name=config_name, overrides=["+checkpoint_dummy=1"] if config_name == "render" else [])
+    assert cfg.taichi.arch == "cpu"
+
+
+def test_presets_change_what_they_name():
+    base = compose(config_name="scoop")
+    assert base.env.name == "Scoop2D" and base.algo.use_context and not base.buffer.her
+    assert base.env.distribution.ranges is None  # the paper's ranges
+    targeted = compose(config_name="targeted_scoop")
+    assert targeted.env.name == "TargetedScoop2D" and targeted.env.num_bad == 4 and targeted.buffer.her
+    assert targeted.exp_name == "targeted_scoop"
+    sac = compose(config_name="scoop", overrides=["experiment=sac_random"])
+    assert not sac.algo.use_context and sac.variant == "sac_random"
+    fixed = compose(config_name="scoop", overrides=["experiment=sac_fixed"])
+    assert not fixed.algo.use_context and dict(fixed.env.distribution.ranges) == {}
+    assert fixed.env.distribution.fixed.gravity == 40.0 and fixed.evaluation.ranges == "paper"
+    no_her = compose(config_name="targeted_scoop", overrides=["experiment=no_her"])
+    assert not no_her.buffer.her and no_her.env.name == "TargetedScoop2D"
+    no_repr = compose(config_name="targeted_scoop", overrides=["experiment=no_task_repr"])
+    assert not no_repr.algo.task_representation and no_repr.buffer.her
+    tiny = compose(config_name="targeted_scoop", overrides=["experiment=tiny"])
+    assert tiny.env.max_steps == 10 and tiny.env.name == "TargetedScoop2D"
+
+
+def test_unknown_option_is_a_clear_error():
+    from hydra.errors import MissingConfigException
+
+    with pytest.raises(MissingConfigException, match="algo"):
+        compose(config_name="scoop", overrides=["algo=ppo"])

@@ -1,0 +1,241 @@
+"""``make_*`` factories the recipes compose: env, encoder, agent, buffer, collector, policies.
+
+Each takes a plain mapping (a hydra config section turned into a container)
+so the recipes stay short and a user can call the same factories from their
+own script. Configs are validated here: an unknown name or a bad value
+raises a ValueError that says what is valid.
+"""
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+from torchrl.envs import Compose, InitTracker, TransformedEnv
+
+from ..data import TrajectoryHER, TrajectoryReplayBuffer
+from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
+from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
+from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
+from ..objectives import make_meta_sac
+from ..transforms import TaskReorder, VelocityEncoding
+from ..transforms.task_reorder import DEFAULT_BALL_KEYS
+
+log = logging.getLogger("torchrl_fluid.training")
+
+#: Per-ball entries the task representation permutes (the drawn per-ball
+#: parameters too, so the metric's radius stays with its ball).
+REORDER_KEYS = (*DEFAULT_BALL_KEYS, ("sim_params", "ball_radius"), ("sim_params", "density_ratio"))
+COLLECTORS = ("single", "multi", "ray")
+
+
+def _plain(cfg) -> dict:
+    """A hydra DictConfig (or any mapping) as plain python containers."""
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover - omegaconf ships with hydra
+        pass
+    return dict(cfg)
+
+
+def _env_options(env_cfg: Mapping) -> tuple[str, dict]:
+    cfg = _plain(env_cfg)
+    name = cfg.pop("name", None)
+    if name is None:
+        raise ValueError("the env config needs a 'name' (Scoop2D or TargetedScoop2D)")
+    dist = cfg.get("distribution")
+    if dist is not None:
+        dist = {k: v for k, v in dist.items() if v is not None}
+        for key in ("resolutions", "solvers"):
+            if key in dist:
+                dist[key] = tuple(dist[key])
+        if "ranges" in dist:
+            dist["ranges"] = {k: tuple(v) for k, v in dist["ranges"].items()}
+        cfg["distribution"] = dist
+    if "obs_grid" in cfg:
+        cfg["obs_grid"] = tuple(cfg["obs_grid"])
+    return name, cfg
+
+
+def make_base_env(env_cfg: Mapping, batch_size: int, seed: int | None = None, **overrides):
+    """The benchmark env of an env config (``name`` plus :func:`torchrl_fluid.make_env` options)."""
+    name, options = _env_options(env_cfg)
+    options.update(overrides)
+    return make_benchmark_env(name, batch_size=batch_size, seed=seed, **options)
+
+
+def make_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path,
+             task_representation: bool = True, **overrides) -> TransformedEnv:
+    """The training/evaluation env: benchmark env, velocity encoding, task reordering, init tracking.
+
+    Observations the agent reads: ``velocity_features`` (the frozen encoder's
+    features; the raw field is dropped), ``spoon``, ``balls``, ``task``
+    (good balls first when ``task_representation``). ``is_init`` marks each
+    episode's first step, where :class:`~torchrl_fluid.modules.AdaptivePolicy`
+    starts a fresh context (every episode is a new simulator).
+    """
+    base = make_base_env(env_cfg, batch_size, seed, **overrides)
+    transforms = [VelocityEncoding(str(encoder_path), drop_input=True)]
+    if task_representation:
+        transforms.append(TaskReorder(REORDER_KEYS))
+    transforms.append(InitTracker())
+    return TransformedEnv(base, Compose(*transforms))
+
+
+def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True):
+    """A picklable zero-argument constructor of :func:`make_env` (for multi-process collectors)."""
+    return functools.partial(_build_in_worker, _plain(env_cfg), batch_size, seed, str(encoder_path), task_representation)
+
+
+def _build_in_worker(env_cfg, batch_size, seed, encoder_path, task_representation):
+    from ..sim import init_taichi
+
+    init_taichi("cpu", num_threads=1)  # a worker process starts its own Taichi runtime
+    return make_env(env_cfg, batch_size, seed, encoder_path, task_representation)
+
+
+# ------------------------------------------------------------------ encoder
+def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Path, seed: int = 0) -> tuple[Path, dict]:
+    """Pretrain the velocity autoencoder on random-action fields of the env, save it, return (path, history).
+
+    ``encoder_cfg``: ``num_fields``, ``epochs``, ``batch_size`` (of the field
+    collection env), ``lr``, ``episode_steps``. The architecture is Table 3's
+    for the env's observation grid.
+    """
+    cfg = _plain(encoder_cfg)
+    env = make_base_env(env_cfg, int(cfg.get("env_batch_size", 8)), seed)
+    gen = torch.Generator().manual_seed(int(seed))
+    torch.manual_seed(int(seed))
+    fields = env_velocity_fields(env, int(cfg["num_fields"]), episode_steps=int(cfg.get("episode_steps", 50)))
+    model, history = pretrain_autoencoder(fields, VelocityAEConfig.table3(env.obs_grid), epochs=int(cfg["epochs"]),
+                                          lr=float(cfg.get("lr", 1e-3)), generator=gen)
+    history["num_fields"] = int(fields.shape[0])
+    return save_autoencoder(model, out_path), history
+
+
+def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path, seed: int = 0) -> Path:
+    """The encoder file to use: ``encoder_cfg.path`` if given, else one pretrained now into the run folder.
+
+    A given path must exist and match the env's observation grid (a clear
+    error otherwise); a pretrained one is reused when the run is resumed.
+    """
+    cfg = _plain(encoder_cfg)
+    path = cfg.get("path")
+    _, env_options = _env_options(env_cfg)
+    if path:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"encoder.path={path} does not exist; run recipes/pretrain_encoder.py or set "
+                                    f"encoder.path=null to pretrain one into the run folder")
+    else:
+        path = Path(run_dir) / "velocity_encoder.pt"
+        if not path.is_file():
+            log.info("pretraining a velocity encoder into %s", path)
+            _, history = pretrain_encoder(env_cfg, cfg, path, seed)
+            log.info("encoder: held-out MSE %.4g (zero-field %.4g)", history.get("val_loss", float("nan")),
+                     history.get("val_zero_baseline", float("nan")))
+    grid = tuple(env_options.get("obs_grid", (128, 128)))
+    model_grid = tuple(load_autoencoder(path).config.grid)
+    if model_grid != grid:
+        raise ValueError(f"the encoder at {path} maps a {model_grid} field but the env observes {grid}; "
+                         f"pretrain one for this grid (recipes/pretrain_encoder.py env.obs_grid=...)")
+    return path
+
+
+# -------------------------------------------------------------------- agent
+def make_agent(algo_cfg: Mapping, env):
+    """The SAC agent (with z when ``algo.use_context``) for ``env``'s specs (Table 5 widths by default)."""
+    cfg = _plain(algo_cfg)
+    agent_cfg = dict(cfg.get("agent", {}))
+    agent_cfg["use_context"] = bool(cfg.get("use_context", True))
+    return make_meta_sac(agent_cfg, env.observation_spec, env.action_spec)
+
+
+def make_buffer(buffer_cfg: Mapping, env, agent, task_representation: bool = True, seed: int = 0) -> TrajectoryReplayBuffer:
+    """The trajectory replay buffer, with trajectory HER when ``buffer.her``."""
+    cfg = _plain(buffer_cfg)
+    her = None
+    if cfg.get("her", False):
+        base = env.base_env if hasattr(env, "base_env") else env
+        her = TrajectoryHER(base.reward_fn, num_relabels=int(cfg.get("num_relabels", 4)),
+                            ball_keys=REORDER_KEYS if task_representation else None,
+                            generator=torch.Generator().manual_seed(int(seed)))
+    return TrajectoryReplayBuffer(int(cfg["capacity"]), env.max_steps, agent.config.context_length, her=her,
+                                  exclude_keys=agent.transient_keys)
+
+
+def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int, total_frames: int, env=None,
+                   **kwargs):
+    """A TorchRL collector yielding whole episodes, one per scene: batch (B, max_steps) per iteration.
+
+    ``collector.kind``: ``"single"`` (one process, the default; ``env`` is
+    used as is), ``"multi"`` (``MultiSyncCollector`` over ``num_workers``
+    processes, each building its env with ``env_fn``) or ``"ray"``
+    (``Collector(backend="ray")`` for a Ray cluster; needs ``ray``).
+    Every batch starts from a reset (``reset_at_each_iter``), so batches are
+    complete trajectories and a resumed run can reseed the next batch.
+    ``kwargs`` go to the TorchRL collector (e.g. ``init_random_frames``).
+    """
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    cfg = _plain(collector_cfg)
+    kind = cfg.get("kind", "single")
+    common = dict(frames_per_batch=int(frames_per_batch), total_frames=int(total_frames), reset_at_each_iter=True,
+                  **kwargs)
+    if kind == "single":
+        return Collector(env if env is not None else env_fn(), policy, **common)
+    workers = int(cfg.get("num_workers", 2))
+    if workers < 1:
+        raise ValueError(f"collector.num_workers must be >= 1; got {workers}")
+    if kind == "multi":
+        return MultiSyncCollector([env_fn] * workers, policy, **common)
+    if kind == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError as exc:
+            raise ValueError("collector.kind=ray needs the 'ray' package (pip install 'ray[default]'); "
+                             "use collector=single or collector=multi on one machine") from exc
+        return Collector([env_fn] * workers, policy, backend="ray",
+                         backend_options=dict(cfg.get("ray_options", {})), **common)
+    raise ValueError(f"collector.kind must be one of {COLLECTORS}; got {kind!r}")
+
+
+def make_scripted_policy(env):
+    """The scripted baseline (privileged: reads ball radii, spoon shape and pool box from ``sim_params``)."""
+    base = env.base_env if hasattr(env, "base_env") else env
+    return ScriptedScoopPolicy.from_env(base)
+
+
+def load_trained(checkpoint, batch_size: int, distribution: Mapping | None = None, seed: int | None = 0,
+                 env_overrides: Mapping | None = None):
+    """Rebuild a trained run from its checkpoint: ``(env, agent, config)``.
+
+    The env is the run's own (same observation grid, encoder and task
+    representation) with ``distribution`` entries replaced, e.g.
+    ``{"resolutions": [512]}`` or ``{"solvers": ["sph"]}`` for the transfer
+    settings; the agent carries the trained weights.
+    """
+    from .checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(checkpoint)
+    cfg = ckpt["config"]
+    env_cfg = dict(cfg["env"])
+    env_cfg["distribution"] = {**env_cfg.get("distribution", {}), **dict(distribution or {})}
+    env_cfg.update(dict(env_overrides or {}))
+    encoder = Path(ckpt["encoder_path"])
+    if not encoder.is_file():
+        encoder = Path(checkpoint).parent / encoder.name
+    if not encoder.is_file():
+        raise FileNotFoundError(f"the checkpoint's velocity encoder {ckpt['encoder_path']} is gone (also not beside "
+                                f"the checkpoint); it is needed to rebuild the observations")
+    task_repr = bool(cfg["algo"].get("task_representation", True))
+    env = make_env(env_cfg, batch_size, seed, encoder, task_repr)
+    agent = make_agent(cfg["algo"], env)
+    agent.load_state_dict(ckpt["agent"])
+    agent.eval()
+    return env, agent, cfg
