@@ -76,6 +76,7 @@ def train(cfg: DictConfig) -> dict:
     buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
     policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
     eval_policy = agent.policy(online=True)
+    eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
     iteration, frames = 0, 0
@@ -97,7 +98,6 @@ def train(cfg: DictConfig) -> dict:
         set_rng_state(ckpt["rng"])  # after the collector's construction, which draws from the RNG
     collector.set_seed(iteration_seed(cfg.seed, iteration))
 
-    eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
 
     def run_protocol(num_simulators, trials, label, pol, env_=eval_env):
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):

@@ -17,11 +17,11 @@ buffer:
 encoder:
   num_fields: 64
   epochs: 1
-  env_batch_size: 2
+  env_batch_size: 4
   episode_steps: 10
 train:
-  env_batch_size: 2
-  total_frames: 80
+  env_batch_size: 4           # the shapes of the env tests' simulators: Taichi's cache serves both
+  total_frames: 160
   random_iterations: 1
   updates_per_iteration: 3
   num_trajectories: 4
@@ -31,6 +31,6 @@ train:
 evaluation:
   num_simulators: 1
   trials: 1
-  batch_size: 2
+  batch_size: 4
 video:
   size: 96

@@ -1,0 +1,148 @@
+"""Each recipe runs end to end in a subprocess with tiny overrides: logs, a checkpoint, a video.
+
+One module-scoped pretraining gives the encoder every other run uses (so
+they skip pretraining); one uninterrupted training run serves the
+end-to-end, resume, evaluate and render tests.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["experiment=tiny", "torch_threads=1"]
+ENV_TINY = ["env.obs_grid=[16,16]", "env.distribution.resolutions=[64]"]
+
+
+def run_recipe(name: str, run_dir: Path, *overrides: str, timeout: int = 600) -> dict:
+    """Run recipes/<name>.py in a fresh interpreter; return the JSON summary it prints last."""
+    cmd = [sys.executable, str(ROOT / "recipes" / f"{name}.py"), f"hydra.run.dir={run_dir}", *overrides]
+    env = {**os.environ, "WANDB_SILENT": "true", "WANDB_MODE": "offline", "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run(cmd, cwd=run_dir.parent, env=env, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f"{name} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    lines = [l for l in proc.stdout.splitlines() if l.startswith("{")]
+    assert lines, f"{name} printed no JSON summary:\n{proc.stdout[-2000:]}"
+    return {**json.loads(lines[-1]), "_stdout": proc.stdout}
+
+
+def scalars(run_dir: Path, name: str) -> list[tuple[int, float]]:
+    path = run_dir / "csv" / "scalars" / f"{name}.csv"
+    assert path.is_file(), f"no CSV log {path}"
+    return [(int(a), float(b)) for a, b in (l.split(",") for l in path.read_text().splitlines() if l)]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("recipes")
+
+
+@pytest.fixture(scope="module")
+def encoder(work) -> Path:
+    out = work / "encoder16.pt"
+    summary = run_recipe("pretrain_encoder", work / "pretrain", *ENV_TINY, "encoder.num_fields=64", "encoder.epochs=2",
+                         "encoder.env_batch_size=4", "encoder.episode_steps=10", f"out={out}")
+    from torchrl_fluid.modules import load_autoencoder
+
+    model = load_autoencoder(out)
+    assert tuple(model.config.grid) == (16, 16)
+    assert summary["num_fields"] == 64 and summary["epochs"] == 2
+    assert 0.0 < summary["val_loss"] < float("inf") and summary["val_zero_baseline"] > 0.0
+    assert (work / "pretrain" / "encoder.json").is_file()
+    return out
+
+
+@pytest.fixture(scope="module")
+def full_run(work, encoder) -> tuple[Path, dict]:
+    run_dir = work / "scoop_full"
+    summary = run_recipe("scoop", run_dir, *TINY, f"encoder.path={encoder}", "logger.mode=offline")
+    return run_dir, summary
+
+
+def test_pretrain_encoder_recipe_writes_a_loadable_encoder(encoder):
+    assert encoder.stat().st_size > 0
+
+
+def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
+    run_dir, summary = full_run
+    assert summary["iterations"] == 4 and summary["frames"] == 160  # 4 scenes x 10 steps per iteration
+    # logs: every iteration's losses and returns in the CSV, wandb's offline run folder beside it
+    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_kl", "train/episode_return", "train/alpha"):
+        rows = scalars(run_dir, name)
+        assert [s for s, _ in rows] == [40, 80, 120, 160], name
+        assert all(torch.isfinite(torch.tensor(v)) for _, v in rows)
+    assert [s for s, _ in scalars(run_dir, "eval/metric")] == [80, 160]  # eval_every=2
+    offline = list((run_dir / "wandb").rglob("offline-run-*"))
+    assert offline, "wandb wrote no offline run"
+    # checkpoint: everything a resume needs
+    from torchrl_fluid.training import load_checkpoint
+
+    ckpt = load_checkpoint(run_dir / "checkpoint.pt")
+    assert ckpt["iteration"] == 4 and ckpt["frames"] == 160
+    assert {"agent", "optimizer", "buffer", "rng", "logger_run_id", "config"} <= set(ckpt)
+    assert any(k.endswith("log_alpha") for k in ckpt["agent"])
+    assert ckpt["buffer"]["num_inserted"] == 16  # 4 iterations x 4 trajectories
+    assert not list(run_dir.glob(".checkpoint.pt.*"))  # no temporary file left behind
+    # the final protocol beside the scripted baseline, a video, the curves
+    labels = [r["label"] for r in summary["results"]]
+    assert labels == ["meta_sac", "scripted"]
+    assert all(r["metric"] == "balls_scooped" for r in summary["results"])
+    video = Path(summary["video"])
+    assert video.is_file() and video.stat().st_size > 1000
+    assert Path(summary["curves"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| meta_sac | balls_scooped |" in (run_dir / "results.md").read_text()
+
+
+def test_resumed_run_continues_with_the_same_losses(work, encoder, full_run):
+    """Stop after 2 of 4 iterations, rerun the same command: iterations 3-4 equal the uninterrupted run's."""
+    full_dir, _ = full_run
+    run_dir = work / "scoop_resumed"
+    common = [*TINY, f"encoder.path={encoder}", "logger.mode=offline", "video.enabled=false"]
+    first = run_recipe("scoop", run_dir, *common, "train.total_frames=80")
+    assert first["frames"] == 80
+    second = run_recipe("scoop", run_dir, *common)
+    assert "resumed" in second["_stdout"] and second["frames"] == 160
+    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_value", "train/loss_kl", "train/episode_return"):
+        assert scalars(run_dir, name) == scalars(full_dir, name), name
+    ids = {p.name.rsplit("-", 1)[-1] for p in (run_dir / "wandb").rglob("offline-run-*")}
+    assert len(ids) == 1, f"the resumed run logged to another wandb run: {ids}"
+
+
+def test_targeted_scoop_recipe_with_her(work, encoder):
+    run_dir = work / "targeted"
+    summary = run_recipe("targeted_scoop", run_dir, *TINY, f"encoder.path={encoder}", "logger=csv",
+                         "train.total_frames=80", "video.size=64")
+    assert [r["metric"] for r in summary["results"]] == ["success", "success"]
+    assert len(scalars(run_dir, "train/relabeled")) == 2
+    assert Path(summary["video"]).is_file() and (run_dir / "checkpoint.pt").is_file()
+
+
+def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_run):
+    full_dir, _ = full_run
+    run_dir = work / "evaluate"
+    summary = run_recipe("evaluate", run_dir, f"checkpoints={{tiny: {full_dir / 'checkpoint.pt'}}}", "num_simulators=2",
+                         "trials=1", "settings=[train]")
+    labels = [r["label"] for r in summary["results"]]
+    assert labels == ["tiny [train]", "scripted [train]"]
+    assert all(r["num_simulators"] == 2 and r["trials"] == 1 for r in summary["results"])
+    assert (run_dir / "results.md").is_file() and (run_dir / "videos" / "tiny_train.mp4").stat().st_size > 1000
+
+
+def test_render_recipe_adapts_then_records_at_a_higher_resolution(work, full_run):
+    full_dir, _ = full_run
+    run_dir = work / "render"
+    summary = run_recipe("render", run_dir, f"checkpoint={full_dir / 'checkpoint.pt'}", "resolution=96", "size=96")
+    assert summary["resolution"] == 96 and summary["steps"] == 10
+    assert len(summary["adaptation_returns"]) == 2
+    assert Path(summary["video"]).stat().st_size > 1000
+
+
+def test_bad_config_is_a_clear_error(work):
+    cmd = [sys.executable, str(ROOT / "recipes" / "scoop.py"), f"hydra.run.dir={work / 'bad'}", "algo=ppo"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=work)
+    assert proc.returncode != 0 and "algo" in proc.stderr and "meta_sac" in proc.stderr
