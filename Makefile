@@ -17,7 +17,8 @@ $(STAMP): pyproject.toml requirements-lock.txt
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m torchrl_fluid.demo --out demo_output
+	rm -rf demo_output
+	$(PY) recipes/scoop.py experiment=demo hydra.run.dir=demo_output
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile

@@ -178,6 +178,9 @@ def train(cfg: DictConfig) -> dict:
                                       size=int(cfg.video.size), fps=int(cfg.video.fps))
         logger.log_video_file("eval/video", video, step=frames)
         summary["video"] = str(video)
+        scripted_video, _ = record_episode(eval_env, make_scripted_policy(eval_env), run_dir / "videos" / "scripted.mp4",
+                                           size=int(cfg.video.size), fps=int(cfg.video.fps))
+        summary["scripted_video"] = str(scripted_video)
     png = plot_curves(logger, CURVES, run_dir / "curves.png", title=f"{cfg.exp_name} / {cfg.variant}")
     summary["curves"] = str(png) if png else None
     logger.finish()
