@@ -88,7 +88,8 @@ def train(cfg: DictConfig) -> dict:
         print(f"resumed {ckpt_path} at iteration {iteration} ({frames} frames)")
 
     # ---- collector: one whole episode per scene per batch
-    frames_per_batch = B * env.max_steps
+    workers = 1 if cfg.collector.kind == "single" else int(cfg.collector.num_workers)
+    frames_per_batch = workers * B * env.max_steps  # one whole episode per scene of every worker
     total_frames = int(cfg.train.total_frames)
     remaining = max(total_frames - frames, frames_per_batch)
     random_frames = max(int(cfg.train.random_iterations) * frames_per_batch - frames, 0)
@@ -111,6 +112,7 @@ def train(cfg: DictConfig) -> dict:
     for batch in (collector if frames < total_frames else ()):  # a finished run only re-evaluates
         collect_s = time.time() - t_collect
         t0 = time.time()
+        batch = batch.reshape(-1, batch.shape[-1])  # (workers x scenes, steps): one trajectory per row
         stats = buffer.extend(batch)
         losses = []
         for _ in range(int(cfg.train.updates_per_iteration)):
