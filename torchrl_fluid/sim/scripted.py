@@ -26,9 +26,12 @@ class ScriptedScoop:
         pair_span: a second floating ball within this many spoon widths of
             the target is scooped in the same pass (0 disables pairing).
         accel_bounds: (low, high) acceleration per axis (x, y, angle).
-        kp, kd: PD gains on position and velocity.
+        kp, kd: PD gains of the spoon's angle; kd also turns a velocity error into an acceleration.
+        position_gain: desired speed per unit distance to the waypoint (1/s), capped by ``speeds``.
         hold_height: how far above the water the spoon lifts the ball.
         tolerance: distance at which a waypoint counts as reached.
+        phase_steps: the most control steps the dip and the slide may take
+            before the controller moves on (an episode has only 150).
     """
 
     def __init__(
@@ -43,8 +46,10 @@ class ScriptedScoop:
         tolerance: float = 0.02,
         target: torch.Tensor | None = None,
         prefer_floating: bool = True,
-        speeds: tuple[float, float, float, float] = (3.0, 1.5, 0.5, 1.0),
+        speeds: tuple[float, float, float, float] = (3.0, 1.5, 0.5, 1.5),
         pair_span: float = 0.55,
+        phase_steps: tuple[int, int] = (30, 45),
+        position_gain: float = 10.0,
     ):
         self.B = batch_size
         self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
@@ -54,6 +59,7 @@ class ScriptedScoop:
         self.lo = torch.tensor(accel_bounds[0], dtype=torch.float32)
         self.hi = torch.tensor(accel_bounds[1], dtype=torch.float32)
         self.kp, self.kd = kp, kd
+        self.position_gain = float(position_gain)
         self.hold_height = hold_height
         self.tol = tolerance
         self.phase = torch.zeros(batch_size, dtype=torch.long)
@@ -64,6 +70,9 @@ class ScriptedScoop:
         self.pair_span = pair_span
         self._width = torch.full((batch_size,), 0.2)
         self.anchor = torch.zeros(batch_size, 2)
+        self.dip = torch.zeros(batch_size, 2)
+        self.phase_steps = torch.zeros(batch_size, dtype=torch.long)
+        self.dip_steps, self.slide_steps = int(phase_steps[0]), int(phase_steps[1])
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Restart the flagged scenes (all by default) from the approach phase."""
@@ -72,6 +81,7 @@ class ScriptedScoop:
         self.target[m] = -1
         self.partner[m] = -1
         self.stall[m] = 0
+        self.phase_steps[m] = 0
 
     def _choose(self, balls, mask, spoon, choose, radius=None):
         """Pick the ball nearest the spoon in x among those present (floating ones first)."""
@@ -93,6 +103,18 @@ class ScriptedScoop:
         partner = torch.where(ok.any(-1), gap.argmin(-1), torch.full_like(best, -1))
         self.partner = torch.where(choose, partner, self.partner)
 
+    def _clear_side(self, balls, mask, radius, bxy, reach, width):
+        """(B,) +1 or -1: the side of the target where the spoon can dip without hitting a floating ball."""
+        near_surface = balls[..., 1] + radius > self.water_level[:, None] - 0.05
+        others = mask & near_surface & ((balls[..., 0] - bxy[:, None, 0]).abs() > 1e-6)
+        cost = []
+        for s in (1.0, -1.0):
+            x = bxy[:, 0] + s * reach
+            outside = ((x - 0.5 * width < 0.04) | (x + 0.5 * width > 0.96)).float()
+            blocked = (others & ((balls[..., 0] - x[:, None]).abs() < 0.5 * width[:, None] + radius + 0.01)).sum(-1).float()
+            cost.append(10.0 * outside + blocked + 0.01 * (x - 0.5).abs())
+        return torch.where(cost[0] <= cost[1], 1.0, -1.0)
+
     def __call__(self, balls: torch.Tensor, ball_mask: torch.Tensor, ball_radius: torch.Tensor,
                  spoon: torch.Tensor, spoon_shape: torch.Tensor) -> torch.Tensor:
         """(B, 3) spoon accelerations for the current state (see SimState2D for the inputs)."""
@@ -107,31 +129,47 @@ class ScriptedScoop:
         r = ball_radius[rows, idx]
         paired = self.partner >= 0
         pxy = torch.where(paired[:, None], balls[rows, self.partner.clamp_min(0), :2], bxy)
+        # a pair that drifts apart no longer fits the bowl: keep only the target
+        split = paired & ((pxy[:, 0] - bxy[:, 0]).abs() > 0.7 * spoon_shape[:, 0])
+        self.partner = torch.where(split, torch.full_like(self.partner, -1), self.partner)
+        paired = paired & ~split
+        pxy = torch.where(paired[:, None], pxy, bxy)
         centre_x = 0.5 * (bxy[:, 0] + pxy[:, 0])
         w, h, t = spoon_shape[:, 0], spoon_shape[:, 1], spoon_shape[:, 4]
         pos, vel = spoon[:, :2], spoon[:, 3:5]
-        # come from the side with more room (with a pair: from the target's outer side)
-        room_side = torch.where(bxy[:, 0] > 0.5, -1.0, 1.0)
+        # dip on the side that is clear: inside the tank and not on top of another floating ball
+        # (with a pair: the target's outer side)
+        reach = 0.5 * w + r + h + 0.02
+        side = self._clear_side(balls, ball_mask, ball_radius, bxy, reach, w)
         pair_side = torch.where(bxy[:, 0] >= pxy[:, 0], 1.0, -1.0)
-        self.side = torch.where(self.phase == APPROACH, torch.where(paired, pair_side, room_side), self.side)
-        offset_x = bxy[:, 0] + self.side * (0.5 * w + r + h + 0.02)
+        self.side = torch.where(self.phase == APPROACH, torch.where(paired, pair_side, side), self.side)
+        offset_x = bxy[:, 0] + self.side * reach
         y_above = self.water_level + 0.08
-        y_low = torch.maximum(torch.minimum(bxy[:, 1], pxy[:, 1]) - r - h - 0.05, self.floor + 0.5 * t + 0.015)
+        # the dip's depth: the rim just below a floating ball's bottom (or below a sunk ball's
+        # centre), fixed when the dip starts so the spoon does not chase a ball its wave pushes down
+        y_low = torch.minimum(self.water_level - 2.0 * r - h - 0.03, torch.minimum(bxy[:, 1], pxy[:, 1]) - r - h - 0.03)
+        y_low = torch.maximum(y_low, self.floor + 0.5 * t + 0.015)
+        start_dip = self.phase == APPROACH
+        self.dip = torch.where(start_dip[:, None], torch.stack([offset_x, y_low], -1), self.dip)
+        y_low = torch.where(start_dip, y_low, self.dip[:, 1])
         y_hold = self.water_level + self.hold_height
         goal = torch.stack([offset_x, y_above], -1)
-        goal = torch.where((self.phase == DIP)[:, None], torch.stack([offset_x, y_low], -1), goal)
+        goal = torch.where((self.phase == DIP)[:, None], self.dip, goal)
         goal = torch.where((self.phase == SLIDE)[:, None], torch.stack([centre_x, y_low], -1), goal)
-        lift_goal = torch.stack([self.anchor[:, 0], y_hold], -1)
+        # the bowl follows the ball(s) up, so water draining over the rim does not wash them out
+        lift_x = torch.where(pos[:, 1] < self.water_level + h, centre_x, self.anchor[:, 0])
+        self.anchor = torch.where((self.phase == LIFT)[:, None], torch.stack([lift_x, pos[:, 1]], -1), self.anchor)
+        lift_goal = torch.stack([lift_x, y_hold], -1)
         goal = torch.where(((self.phase == LIFT) | (self.phase == HOLD))[:, None], lift_goal, goal)
         err = (goal - pos).norm(dim=-1)
         reached = (err < self.tol) & (vel.norm(dim=-1) < 0.5)
-        # the dip's x follows a bobbing ball: reaching its depth next to the ball is enough
+        # reaching the dip's depth near its x is enough; so is running out of time for the phase
         dipped = (self.phase == DIP) & ((goal[:, 1] - pos[:, 1]).abs() < self.tol) & ((goal[:, 0] - pos[:, 0]).abs() < 0.05)
-        reached |= dipped
-        slide_done = (self.phase == SLIDE) & ((pos[:, 0] - centre_x).abs() < 0.2 * w)
+        reached |= dipped | ((self.phase == DIP) & (self.phase_steps >= self.dip_steps))
+        slide_done = (self.phase == SLIDE) & (((pos[:, 0] - centre_x).abs() < 0.2 * w) | (self.phase_steps >= self.slide_steps))
         # a waypoint the spoon cannot reach (the tank stops it short of the floor, or a ball
         # is in the way) counts as reached once the spoon has stalled for a few steps
-        stalled = (vel.norm(dim=-1) < 0.05) & (err < 0.1)
+        stalled = vel.norm(dim=-1) < 0.05
         self.stall = torch.where(stalled, self.stall + 1, torch.zeros_like(self.stall))
         reached |= self.stall >= 6
         advance = ((self.phase == APPROACH) | (self.phase == DIP) | (self.phase == LIFT)) & reached
@@ -139,13 +177,14 @@ class ScriptedScoop:
         self.anchor = torch.where((slide_done)[:, None], pos, self.anchor)
         self.phase = torch.where(advance, (self.phase + 1).clamp_max(HOLD), self.phase)
         self.stall = torch.where(advance, torch.zeros_like(self.stall), self.stall)
+        self.phase_steps = torch.where(advance, torch.zeros_like(self.phase_steps), self.phase_steps + 1)
         # velocity-limited PD: slow near the ball so the spoon's wake does not push it away
         v_approach, v_dip, v_slide, v_lift = self.speeds
         vmax = torch.full((B,), v_approach)
         vmax = torch.where(self.phase == DIP, torch.full((B,), v_dip), vmax)
         vmax = torch.where(self.phase == SLIDE, torch.full((B,), v_slide), vmax)
         vmax = torch.where(self.phase == LIFT, torch.full((B,), v_lift), vmax)
-        v_des = (self.kp / self.kd) * (goal - pos)
+        v_des = self.position_gain * (goal - pos)
         v_des = v_des * (vmax / v_des.norm(dim=-1).clamp_min(1e-9)).clamp(max=1.0)[:, None]
         acc_xy = self.kd * (v_des - vel)
         acc_w = self.kp * (0.0 - spoon[:, 2]) - self.kd * spoon[:, 5]
