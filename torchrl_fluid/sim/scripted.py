@@ -32,6 +32,12 @@ class ScriptedScoop:
         tolerance: distance at which a waypoint counts as reached.
         phase_steps: the most control steps the dip and the slide may take
             before the controller moves on (an episode has only 150).
+        surface_speed: top lift speed while the bowl crosses the free surface
+            (from its rim just under the water until its base is out): a fast
+            lift there raises a dome of water whose run-off over the rim
+            carries the ball(s) away.
+        prefer_pairs: target a floating ball that has a partner within
+            ``pair_span`` before a nearer single one (two balls per pass).
     """
 
     def __init__(
@@ -50,6 +56,8 @@ class ScriptedScoop:
         pair_span: float = 0.55,
         phase_steps: tuple[int, int] = (30, 45),
         position_gain: float = 10.0,
+        surface_speed: float = 0.4,
+        prefer_pairs: bool = True,
     ):
         self.B = batch_size
         self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
@@ -60,6 +68,8 @@ class ScriptedScoop:
         self.hi = torch.tensor(accel_bounds[1], dtype=torch.float32)
         self.kp, self.kd = kp, kd
         self.position_gain = float(position_gain)
+        self.surface_speed = float(surface_speed)
+        self.prefer_pairs = bool(prefer_pairs)
         self.hold_height = hold_height
         self.tol = tolerance
         self.phase = torch.zeros(batch_size, dtype=torch.long)
@@ -84,12 +94,19 @@ class ScriptedScoop:
         self.phase_steps[m] = 0
 
     def _choose(self, balls, mask, spoon, choose, radius=None):
-        """Pick the ball nearest the spoon in x among those present (floating ones first)."""
+        """Pick the ball nearest the spoon in x among those present (floating ones first, pairs first)."""
         dx = (balls[..., 0] - spoon[:, None, 0]).abs()
         if self.prefer_floating and radius is not None:
             # a ball whose top is near the surface floats: the spoon can slide under it
             floating = balls[..., 1] + radius > self.water_level[:, None] - 0.02
             dx = dx + 10.0 * (~floating).float()
+            if self.prefer_pairs and self.pair_span > 0:
+                # a floating ball with a floating neighbour close enough to share the bowl is worth two
+                both = mask & floating
+                gap = (balls[..., 0, None] - balls[..., None, 0]).abs()
+                near = both[:, :, None] & both[:, None, :] & (gap < self.pair_span * self._width[:, None, None])
+                near &= ~torch.eye(balls.shape[1], dtype=torch.bool)[None]
+                dx = dx - 1.0 * near.any(-1).float()
         dx = torch.where(mask, dx, torch.full_like(dx, 1e9))
         best = dx.argmin(-1)
         self.target = torch.where(choose, best, self.target)
@@ -97,7 +114,7 @@ class ScriptedScoop:
         rows = torch.arange(self.B)
         bx = balls[rows, best, 0]
         gap = (balls[..., 0] - bx[:, None]).abs()
-        ok = mask & (dx < 10.0) & (gap > 0) & (gap < self.pair_span * self._width[:, None])
+        ok = mask & (dx < 9.0) & (gap > 0) & (gap < self.pair_span * self._width[:, None])
         ok[rows, best] = False
         gap = torch.where(ok, gap, torch.full_like(gap, 1e9))
         partner = torch.where(ok.any(-1), gap.argmin(-1), torch.full_like(best, -1))
@@ -137,6 +154,9 @@ class ScriptedScoop:
         centre_x = 0.5 * (bxy[:, 0] + pxy[:, 0])
         w, h, t = spoon_shape[:, 0], spoon_shape[:, 1], spoon_shape[:, 4]
         pos, vel = spoon[:, :2], spoon[:, 3:5]
+        # the ball(s)' x velocity, fed forward while the bowl is under them
+        ball_vx = balls[rows, idx, 3]
+        ball_vx = torch.where(paired, 0.5 * (ball_vx + balls[rows, self.partner.clamp_min(0), 3]), ball_vx)
         # dip on the side that is clear: inside the tank and not on top of another floating ball
         # (with a pair: the target's outer side)
         reach = 0.5 * w + r + h + 0.02
@@ -184,8 +204,14 @@ class ScriptedScoop:
         vmax = torch.where(self.phase == DIP, torch.full((B,), v_dip), vmax)
         vmax = torch.where(self.phase == SLIDE, torch.full((B,), v_slide), vmax)
         vmax = torch.where(self.phase == LIFT, torch.full((B,), v_lift), vmax)
+        # through the surface (rim under the water until the base is out) the lift is slow
+        crossing = (self.phase == LIFT) & (pos[:, 1] + h > self.water_level - 0.04) & (pos[:, 1] < self.water_level + 0.01)
+        vmax = torch.where(crossing, torch.full((B,), self.surface_speed), vmax)
         v_des = self.position_gain * (goal - pos)
         v_des = v_des * (vmax / v_des.norm(dim=-1).clamp_min(1e-9)).clamp(max=1.0)[:, None]
+        # while the bowl is under the ball(s) it also moves with them, so they do not drift off it
+        under = ((self.phase == SLIDE) | (self.phase == LIFT)) & (pos[:, 1] < self.water_level + h)
+        v_des = v_des + torch.stack([torch.where(under, ball_vx, torch.zeros_like(ball_vx)), torch.zeros_like(ball_vx)], -1)
         acc_xy = self.kd * (v_des - vel)
         acc_w = self.kp * (0.0 - spoon[:, 2]) - self.kd * spoon[:, 5]
         cmd = torch.cat([acc_xy, acc_w[:, None]], -1)
