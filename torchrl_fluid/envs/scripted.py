@@ -21,7 +21,8 @@ class ScriptedScoopPolicy(TensorDictModuleBase):
     """Batched scripted scoop writing ``"action"`` in [-1, 1].
 
     Each scene's controller restarts when its ``step_count`` is 0 (a new
-    episode). It aims only at good balls (``task`` > 0.5), floating ones first.
+    episode). It aims only at good balls (``task`` > 0.5), floating ones first; a
+    floating neighbour close enough to share the bowl is scooped with the target.
 
     Args:
         batch_size: scenes of the env it drives.

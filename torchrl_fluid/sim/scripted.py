@@ -1,8 +1,29 @@
 """A hand-designed scoop: approach a ball, dip beside it, slide under it, lift, hold.
 
 This is the "manually designed" controller of the paper's Table 6, written as a
-batched PD controller on the spoon's pose. It reads only the simulator state
-(ball and spoon rows), so the env layer can wrap it as a policy.
+batched velocity-limited PD controller on the spoon's pose. It reads only the
+simulator state (ball and spoon rows, ball radii, spoon shape, pool box), so
+the env layer can wrap it as a policy.
+
+Phases, per scene:
+
+* approach: fly above the water to beside the target, on the side where the
+  dip lands inside the tank and not on another floating ball. The target is
+  the nearest floating ball (one a bowl can get under); a floating neighbour
+  close enough to share the bowl is scooped with it.
+* dip: go straight down to a depth (fixed when the dip starts) that puts the
+  rim below the ball's bottom, so the bowl can pass under it.
+* slide: move sideways, slowly, until the bowl is under the ball (or pair).
+* lift: rise back through the surface. Below the surface the bowl also moves
+  with the ball(s) (their x velocity is fed forward), since the flow the
+  spoon makes carries them; while the bowl crosses the surface the lift is
+  slow, since a fast one raises a dome of water whose run-off over the rim
+  washes the ball(s) out.
+* hold: keep the bowl above the water until the episode ends.
+
+The dip and the slide have step limits, and a waypoint the spoon cannot
+reach (the tank's floor, a ball in the way) counts as reached once it
+stalls, so an episode's 150 steps are not spent in one phase.
 """
 from __future__ import annotations
 
@@ -13,7 +34,7 @@ PHASE_NAMES = ("approach", "dip", "slide", "lift", "hold")
 
 
 class ScriptedScoop:
-    """Batched state machine that scoops one ball per scene.
+    """Batched state machine that scoops one ball (or a close pair) per scene.
 
     Args:
         batch_size: scenes.
@@ -37,7 +58,9 @@ class ScriptedScoop:
             lift there raises a dome of water whose run-off over the rim
             carries the ball(s) away.
         prefer_pairs: target a floating ball that has a partner within
-            ``pair_span`` before a nearer single one (two balls per pass).
+            ``pair_span`` before a nearer single one (two balls per pass). Off
+            by default: on the tuning subset the longer trip to a far pair
+            lost a ball more often than the pair gained one.
     """
 
     def __init__(
@@ -57,7 +80,7 @@ class ScriptedScoop:
         phase_steps: tuple[int, int] = (30, 45),
         position_gain: float = 10.0,
         surface_speed: float = 0.4,
-        prefer_pairs: bool = True,
+        prefer_pairs: bool = False,
     ):
         self.B = batch_size
         self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
@@ -103,7 +126,8 @@ class ScriptedScoop:
             if self.prefer_pairs and self.pair_span > 0:
                 # a floating ball with a floating neighbour close enough to share the bowl is worth two
                 both = mask & floating
-                gap = (balls[..., 0, None] - balls[..., None, 0]).abs()
+                x = balls[..., 0]
+                gap = (x[:, :, None] - x[:, None, :]).abs()
                 near = both[:, :, None] & both[:, None, :] & (gap < self.pair_span * self._width[:, None, None])
                 near &= ~torch.eye(balls.shape[1], dtype=torch.bool)[None]
                 dx = dx - 1.0 * near.any(-1).float()
