@@ -201,8 +201,12 @@ class ScriptedScoop:
         goal = torch.where((self.phase == DIP)[:, None], self.dip, goal)
         goal = torch.where((self.phase == SLIDE)[:, None], torch.stack([centre_x, y_low], -1), goal)
         # the bowl follows the ball(s) up, so water draining over the rim does not wash them out
-        lift_x = torch.where(pos[:, 1] < self.water_level + h, centre_x, self.anchor[:, 0])
-        self.anchor = torch.where((self.phase == LIFT)[:, None], torch.stack([lift_x, pos[:, 1]], -1), self.anchor)
+        # and, out of the water, keeps the bowl under a ball that floats on the water it carries
+        # (at low gravity that water drains slowly), within half a bowl of where it left the surface
+        lift_x = torch.where(pos[:, 1] < self.water_level + h, centre_x,
+                             torch.minimum(torch.maximum(centre_x, self.anchor[:, 0] - 0.5 * w), self.anchor[:, 0] + 0.5 * w))
+        below = (self.phase == LIFT) & (pos[:, 1] < self.water_level + h)
+        self.anchor = torch.where(below[:, None], torch.stack([lift_x, pos[:, 1]], -1), self.anchor)
         lift_goal = torch.stack([lift_x, y_hold], -1)
         goal = torch.where(((self.phase == LIFT) | (self.phase == HOLD))[:, None], lift_goal, goal)
         err = (goal - pos).norm(dim=-1)
