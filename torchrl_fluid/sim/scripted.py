@@ -104,6 +104,7 @@ class ScriptedScoop:
         self._width = torch.full((batch_size,), 0.2)
         self.anchor = torch.zeros(batch_size, 2)
         self.dip = torch.zeros(batch_size, 2)
+        self.hold_x = torch.zeros(batch_size)
         self.phase_steps = torch.zeros(batch_size, dtype=torch.long)
         self.dip_steps, self.slide_steps = int(phase_steps[0]), int(phase_steps[1])
 
@@ -205,9 +206,12 @@ class ScriptedScoop:
         # (at low gravity that water drains slowly), within half a bowl of where it left the surface
         lift_x = torch.where(pos[:, 1] < self.water_level + h, centre_x,
                              torch.minimum(torch.maximum(centre_x, self.anchor[:, 0] - 0.5 * w), self.anchor[:, 0] + 0.5 * w))
-        below = (self.phase == LIFT) & (pos[:, 1] < self.water_level + h)
-        self.anchor = torch.where(below[:, None], torch.stack([lift_x, pos[:, 1]], -1), self.anchor)
-        lift_goal = torch.stack([lift_x, y_hold], -1)
+        # during the lift only: the hold keeps the x where the lift ended, so the spoon settles
+        lifting = self.phase == LIFT
+        self.anchor = torch.where((lifting & (pos[:, 1] < self.water_level + h))[:, None],
+                                  torch.stack([lift_x, pos[:, 1]], -1), self.anchor)
+        self.hold_x = torch.where(lifting, lift_x, self.hold_x)
+        lift_goal = torch.stack([torch.where(lifting, lift_x, self.hold_x), y_hold], -1)
         goal = torch.where(((self.phase == LIFT) | (self.phase == HOLD))[:, None], lift_goal, goal)
         err = (goal - pos).norm(dim=-1)
         reached = (err < self.tol) & (vel.norm(dim=-1) < 0.5)
