@@ -21,14 +21,14 @@ a dataclass of plain values, so a saved file rebuilds the same shapes.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 from torch import nn
+
+from ..utils.atomic import save_atomic
 
 FORMAT = "torchrl_fluid.velocity_autoencoder/1"
 
@@ -208,21 +208,13 @@ class VelocityAutoencoder(nn.Module):
 
 
 def save_autoencoder(model: VelocityAutoencoder, path) -> Path:
-    """Write config and weights atomically (temp file in the same folder, then ``os.replace``)."""
+    """Write config and weights atomically (:func:`torchrl_fluid.utils.atomic.save_atomic`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     cfg = model.config.to_dict()
     cfg["input_scale"] = float(model.input_scale)
     payload = {"format": FORMAT, "config": cfg, "state_dict": model.state_dict()}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    save_atomic(payload, path)
     return path
 
 
