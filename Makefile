@@ -1,6 +1,7 @@
 # Two commands do everything on a fresh machine (Python 3.10+):
 #   make demo   - install into .venv (first time) and run the main job
-#   make test   - install into .venv (first time) and run the test suite
+#   make test   - install into .venv (first time) and run the test suite (without the slow physics checks)
+#   make test-all - the whole suite, slow checks included
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -21,6 +22,9 @@ demo: $(STAMP)
 	$(PY) recipes/scoop.py experiment=demo hydra.run.dir=demo_output
 
 test: $(STAMP)
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
+
+test-all: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
