@@ -158,8 +158,9 @@ def train(cfg: DictConfig) -> dict:
 
     # ---- final evaluation: the protocol for the agent and the scripted baseline, transfer settings
     ev = cfg.evaluation
-    results = [run_protocol(int(ev.num_simulators), int(ev.trials), cfg.variant, eval_policy),
-               run_protocol(int(ev.num_simulators), int(ev.trials), "scripted", make_scripted_policy(eval_env))]
+    results = [run_protocol(int(ev.num_simulators), int(ev.trials), cfg.variant, eval_policy)]
+    if ev.get("scripted", True):  # a sweep evaluates the scripted baseline in one of its runs only
+        results.append(run_protocol(int(ev.num_simulators), int(ev.trials), "scripted", make_scripted_policy(eval_env)))
     for setting in ev.transfer:
         env_cfg = eval_env_config(cfg)
         env_cfg["distribution"].update(OmegaConf.to_container(setting, resolve=True))
@@ -180,6 +181,7 @@ def train(cfg: DictConfig) -> dict:
                                       size=int(cfg.video.size), fps=int(cfg.video.fps))
         logger.log_video_file("eval/video", video, step=frames)
         summary["video"] = str(video)
+    if cfg.video.enabled and ev.get("scripted", True):
         scripted_video, _ = record_episode(eval_env, make_scripted_policy(eval_env), run_dir / "videos" / "scripted.mp4",
                                            size=int(cfg.video.size), fps=int(cfg.video.fps))
         summary["scripted_video"] = str(scripted_video)

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# The CPU runs behind docs/results.md: Table 6 (scooping: meta-RL, SAC on random simulators, SAC on
+# one fixed simulator, scripted) and Table 7 / Figure 9 (targeted scooping with 4 bad balls: meta-RL
+# with HER and the task representation, without HER, without the task representation).
+#
+#     bash recipes/cpu_results.sh                 # FRAMES=48000 HOURS=1.6 by default
+#     FRAMES=240000 HOURS=2 RUNS="scoop/meta_sac" bash recipes/cpu_results.sh
+#
+# Every run gets the same frame budget (FRAMES env steps, HOURS as a wall-clock cap), one torch and one
+# Taichi thread, and the same pretrained velocity encoder; the six run at once, so on a 2-core machine
+# each gets about a third of a core. Each run ends with the protocol at its training setting (20 unseen
+# simulators x 3 trials); the scripted baseline runs once per benchmark (in the meta-RL run). Logs go
+# to runs/cpu/logs/, run folders to runs/cpu/<benchmark>/<variant>/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+OUT=${OUT:-runs/cpu}
+FRAMES=${FRAMES:-48000}
+HOURS=${HOURS:-1.6}
+RUNS=${RUNS:-"scoop/meta_sac scoop/sac_random scoop/sac_fixed targeted_scoop/meta_sac targeted_scoop/no_her targeted_scoop/no_task_repr"}
+ENCODER=$OUT/encoder/velocity_encoder.pt
+mkdir -p "$OUT/logs"
+export OMP_NUM_THREADS=1
+
+if [[ ! -f $ENCODER ]]; then  # one encoder for every run (the velocity fields of 64^2 Scoop2D)
+  $PY recipes/pretrain_encoder.py taichi.num_threads=1 hydra.run.dir="$OUT/encoder" > "$OUT/logs/encoder.log" 2>&1
+fi
+
+common=(encoder.path="$PWD/$ENCODER" torch_threads=1 taichi.num_threads=1 train.total_frames="$FRAMES"
+        train.max_wall_hours="$HOURS" train.eval_every=5)
+pids=()
+for run in $RUNS; do
+  bench=${run%%/*}; variant=${run##*/}
+  args=("${common[@]}" hydra.run.dir="$OUT/$bench/$variant")
+  if [[ $variant == meta_sac ]]; then
+    args+=(evaluation.scripted=true)
+  else
+    args+=(experiment="$variant" evaluation.scripted=false)
+  fi
+  nohup $PY "recipes/$bench.py" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
+  pids+=($!)
+  echo "started $bench/$variant (pid $!)"
+done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+exit $status
