@@ -57,6 +57,11 @@ def test_other_recipes_compose(config_name):
     assert cfg.taichi.arch == "cpu"
 
 
+def test_compare_config_composes():
+    cfg = compose(config_name="compare", overrides=["+runs={a: runs/x, b: runs/y}"])
+    assert dict(cfg.runs) == {"a": "runs/x", "b": "runs/y"} and "eval/metric" in cfg.curves
+
+
 def test_presets_change_what_they_name():
     base = compose(config_name="scoop")
     assert base.env.name == "Scoop2D" and base.algo.use_context and not base.buffer.her

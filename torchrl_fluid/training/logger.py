@@ -72,7 +72,7 @@ class RunLogger:
 
     @property
     def csv_dir(self) -> Path:
-        return self.run_dir / "csv" / "scalars"
+        return self.run_dir / "csv" / "scalars"  # where read_scalars looks
 
     def log_scalars(self, metrics: dict, step: int) -> None:
         """Log each ``name: value`` at ``step`` (frames collected so far)."""
@@ -94,13 +94,18 @@ class RunLogger:
 
     def read_scalars(self, name: str) -> list[tuple[int, float]]:
         """(step, value) rows of one metric from the CSV log."""
-        path = self.csv_dir / f"{name}.csv"
-        if not path.is_file():
-            return []
-        with open(path) as fh:
-            return [(int(float(r[0])), float(r[1])) for r in csv.reader(fh) if len(r) >= 2]
+        return read_scalars(self.run_dir, name)
 
     def finish(self) -> None:
         if self.wandb is not None:
             self.wandb.experiment.finish()
             self.wandb = None
+
+
+def read_scalars(run_dir, name: str) -> list[tuple[int, float]]:
+    """(step, value) rows of metric ``name`` from a run folder's CSV log (empty if never logged)."""
+    path = Path(run_dir) / "csv" / "scalars" / f"{name}.csv"
+    if not path.is_file():
+        return []
+    with open(path) as fh:
+        return [(int(float(r[0])), float(r[1])) for r in csv.reader(fh) if len(r) >= 2]

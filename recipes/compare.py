@@ -1,0 +1,38 @@
+"""Compare finished runs: one Table 6/7-form table and overlaid training curves (Figure 9 form).
+
+    python recipes/compare.py 'runs={meta-RL: runs/cpu/scoop/meta_sac, SAC: runs/cpu/scoop/sac_random}'
+    python recipes/compare.py 'runs={...}' 'curves=[eval/metric]' title="targeted scooping" out=fig9.png
+
+Reads each run folder's ``results.json`` (a training recipe's final protocol,
+or ``recipes/evaluate.py``'s) and CSV log; writes ``compare.md`` (the table
+with each run's frames and training hours) and a PNG with one line per run.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_fluid.training.compare import comparison_rows, results_markdown
+from torchrl_fluid.training.plots import plot_runs
+
+
+@hydra.main(version_base="1.3", config_path="../configs", config_name="compare")
+def main(cfg: DictConfig) -> None:
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    runs = OmegaConf.to_container(cfg.runs, resolve=True) if cfg.runs else {}
+    if not isinstance(runs, dict) or not runs:
+        raise ValueError("give the runs to compare as runs={label: run folder, ...}")
+    rows = comparison_rows(runs)
+    table = results_markdown(rows)
+    (out_dir / "compare.md").write_text(table + "\n")
+    png = plot_runs(runs, list(cfg.curves), out_dir / cfg.out, title=cfg.title)
+    print(table)
+    print(json.dumps({"out_dir": str(out_dir), "curves": str(png) if png else None, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
