@@ -4,6 +4,7 @@
 #
 #     bash recipes/cpu_tables.sh                      # TRANSFER_SIMS=2 TRANSFER_TRIALS=1 by default
 #     TRANSFER_SIMS=20 TRANSFER_TRIALS=3 bash recipes/cpu_tables.sh   # the full protocol (hours at 512^2 on CPU)
+#     STAGES=transfer bash recipes/cpu_tables.sh      # only the transfer evaluations (needs the final checkpoints)
 #
 # A 512^2 step costs far more than a 64^2 one, so on 2 CPU cores the transfer settings run on fewer unseen
 # simulators than the training setting's 20 x 3; the tables print the simulators x trials of every row.
@@ -16,6 +17,7 @@ OUT=${OUT:-runs/cpu}
 SIMS=${TRANSFER_SIMS:-2}
 TRIALS=${TRANSFER_TRIALS:-1}
 METHODS=${TRANSFER_METHODS:-"meta_sac sac_random sac_fixed"}
+STAGES=${STAGES:-"transfer tables"}
 export OMP_NUM_THREADS=1
 
 # the paper's ranges at every setting (sac_fixed was trained on one simulator; the others on these ranges)
@@ -23,16 +25,19 @@ transfer=(settings=[res512,sph] num_simulators="$SIMS" trials="$TRIALS" batch_si
           taichi.num_threads=1
           "++setting_overrides.res512={resolutions: [512], ranges: null, fixed: {}}"
           "++setting_overrides.sph={solvers: [sph], ranges: null, fixed: {}}")
-pids=()
-for m in $METHODS; do
-  $PY recipes/evaluate.py "checkpoints={$m: $OUT/scoop/$m/checkpoint.pt}" scripted=false "${transfer[@]}" \
-    hydra.run.dir="$OUT/transfer/$m" > "$OUT/logs/transfer_$m.log" 2>&1 &
+if [[ $STAGES == *transfer* ]]; then
+  pids=()
+  for m in $METHODS; do
+    $PY recipes/evaluate.py "checkpoints={$m: $OUT/scoop/$m/checkpoint.pt}" scripted=false "${transfer[@]}" \
+      hydra.run.dir="$OUT/transfer/$m" > "$OUT/logs/transfer_$m.log" 2>&1 &
+    pids+=($!)
+  done
+  $PY recipes/evaluate.py scripted=true "${transfer[@]}" hydra.run.dir="$OUT/transfer/scripted" \
+    > "$OUT/logs/transfer_scripted.log" 2>&1 &
   pids+=($!)
-done
-$PY recipes/evaluate.py scripted=true "${transfer[@]}" hydra.run.dir="$OUT/transfer/scripted" \
-  > "$OUT/logs/transfer_scripted.log" 2>&1 &
-pids+=($!)
-for pid in "${pids[@]}"; do wait "$pid"; done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+fi
+[[ $STAGES == *tables* ]] || exit 0
 
 runs6="{meta-RL: $OUT/scoop/meta_sac, SAC random simulators: $OUT/scoop/sac_random, SAC fixed simulator: $OUT/scoop/sac_fixed"
 for m in $METHODS scripted; do runs6+=", $m transfer: $OUT/transfer/$m"; done
