@@ -18,6 +18,7 @@ SIMS=${TRANSFER_SIMS:-2}
 TRIALS=${TRANSFER_TRIALS:-1}
 METHODS=${TRANSFER_METHODS:-"meta_sac sac_random sac_fixed"}
 STAGES=${STAGES:-"transfer tables"}
+SCRIPTED=${TRANSFER_SCRIPTED:-1}   # 0: skip the scripted baseline's transfer evaluation
 export OMP_NUM_THREADS=1
 
 # the paper's ranges at every setting (sac_fixed was trained on one simulator; the others on these ranges)
@@ -32,9 +33,11 @@ if [[ $STAGES == *transfer* ]]; then
       hydra.run.dir="$OUT/transfer/$m" > "$OUT/logs/transfer_$m.log" 2>&1 &
     pids+=($!)
   done
-  $PY recipes/evaluate.py scripted=true "${transfer[@]}" hydra.run.dir="$OUT/transfer/scripted" \
-    > "$OUT/logs/transfer_scripted.log" 2>&1 &
-  pids+=($!)
+  if [[ $SCRIPTED == 1 ]]; then
+    $PY recipes/evaluate.py scripted=true "${transfer[@]}" hydra.run.dir="$OUT/transfer/scripted" \
+      > "$OUT/logs/transfer_scripted.log" 2>&1 &
+    pids+=($!)
+  fi
   for pid in "${pids[@]}"; do wait "$pid"; done
 fi
 [[ $STAGES == *tables* ]] || exit 0
