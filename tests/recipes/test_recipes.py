@@ -116,8 +116,10 @@ def test_resumed_run_continues_with_the_same_losses(work, encoder, full_run):
 def test_targeted_scoop_recipe_with_her(work, encoder):
     run_dir = work / "targeted"
     summary = run_recipe("targeted_scoop", run_dir, *TINY, f"encoder.path={encoder}", "logger=csv",
-                         "train.total_frames=80", "video.size=64")
-    assert [r["metric"] for r in summary["results"]] == ["success", "success"]
+                         "train.total_frames=80", "video.size=64", "evaluation.scripted=false")
+    # evaluation.scripted=false: only the trained controller is evaluated and recorded (a sweep's other runs)
+    assert [(r["label"], r["metric"]) for r in summary["results"]] == [("meta_sac", "success")]
+    assert "scripted_video" not in summary and not (run_dir / "videos" / "scripted.mp4").exists()
     assert len(scalars(run_dir, "train/relabeled")) == 2
     assert Path(summary["video"]).is_file() and (run_dir / "checkpoint.pt").is_file()
 
