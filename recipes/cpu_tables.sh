@@ -18,24 +18,26 @@ SIMS=${TRANSFER_SIMS:-2}
 TRIALS=${TRANSFER_TRIALS:-1}
 METHODS=${TRANSFER_METHODS:-"meta_sac sac_random sac_fixed"}
 STAGES=${STAGES:-"transfer tables"}
+SETTINGS=${TRANSFER_SETTINGS:-res512,sph}   # any of res512, res256, sph
 SCRIPTED=${TRANSFER_SCRIPTED:-1}   # 0: skip the scripted baseline's transfer evaluation
 export OMP_NUM_THREADS=1
 
 # the paper's ranges at every setting (sac_fixed was trained on one simulator; the others on these ranges)
-transfer=(settings=[res512,sph] num_simulators="$SIMS" trials="$TRIALS" batch_size="$SIMS" video=false
+transfer=(settings=[$SETTINGS] num_simulators="$SIMS" trials="$TRIALS" batch_size="$SIMS" video=false
           taichi.num_threads=1
           "++setting_overrides.res512={resolutions: [512], ranges: null, fixed: {}}"
+          "++setting_overrides.res256={resolutions: [256], ranges: null, fixed: {}}"
           "++setting_overrides.sph={solvers: [sph], ranges: null, fixed: {}}")
 if [[ $STAGES == *transfer* ]]; then
   pids=()
   for m in $METHODS; do
     $PY recipes/evaluate.py "checkpoints={$m: $OUT/scoop/$m/checkpoint.pt}" scripted=false "${transfer[@]}" \
-      hydra.run.dir="$OUT/transfer/$m" > "$OUT/logs/transfer_$m.log" 2>&1 &
+      hydra.run.dir="$OUT/transfer/$m${TAG:-}" > "$OUT/logs/transfer_$m${TAG:-}.log" 2>&1 &
     pids+=($!)
   done
   if [[ $SCRIPTED == 1 ]]; then
-    $PY recipes/evaluate.py scripted=true "${transfer[@]}" hydra.run.dir="$OUT/transfer/scripted" \
-      > "$OUT/logs/transfer_scripted.log" 2>&1 &
+    $PY recipes/evaluate.py scripted=true "${transfer[@]}" hydra.run.dir="$OUT/transfer/scripted${TAG:-}" \
+      > "$OUT/logs/transfer_scripted${TAG:-}.log" 2>&1 &
     pids+=($!)
   fi
   for pid in "${pids[@]}"; do wait "$pid"; done
@@ -43,7 +45,9 @@ fi
 [[ $STAGES == *tables* ]] || exit 0
 
 runs6="{meta-RL: $OUT/scoop/meta_sac, SAC random simulators: $OUT/scoop/sac_random, SAC fixed simulator: $OUT/scoop/sac_fixed"
-for m in $METHODS scripted; do runs6+=", $m transfer: $OUT/transfer/$m"; done
+for m in $METHODS scripted; do
+  for d in "$OUT/transfer/$m"*; do [[ -f $d/results.json ]] && runs6+=", ${d##*/} transfer: $d"; done
+done
 $PY recipes/compare.py "runs=$runs6}" "title='Scoop2D (Table 6 form)'" hydra.run.dir="$OUT/table6"
 $PY recipes/compare.py \
   "runs={HER + task repr: $OUT/targeted_scoop/meta_sac, no HER: $OUT/targeted_scoop/no_her, no task repr: $OUT/targeted_scoop/no_task_repr}" \
