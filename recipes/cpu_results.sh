@@ -11,16 +11,11 @@
 # each gets about a third of a core. Each run ends with the protocol at its training setting (20 unseen
 # simulators x 3 trials); the scripted baseline runs once per benchmark (in the meta-RL run). Logs go
 # to runs/cpu/logs/, run folders to runs/cpu/<benchmark>/<variant>/.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-PY=${PY:-.venv/bin/python}
-OUT=${OUT:-runs/cpu}
+source "$(dirname "$0")/cpu_common.sh"
 FRAMES=${FRAMES:-48000}
 HOURS=${HOURS:-1.6}
 RUNS=${RUNS:-"scoop/meta_sac scoop/sac_random scoop/sac_fixed targeted_scoop/meta_sac targeted_scoop/no_her targeted_scoop/no_task_repr"}
 ENCODER=$OUT/encoder/velocity_encoder.pt
-mkdir -p "$OUT/logs"
-export OMP_NUM_THREADS=1
 
 if [[ ! -f $ENCODER ]]; then  # one encoder for every run (the velocity fields of 64^2 Scoop2D)
   $PY recipes/pretrain_encoder.py taichi.num_threads=1 hydra.run.dir="$OUT/encoder" > "$OUT/logs/encoder.log" 2>&1

@@ -1,0 +1,8 @@
+# Sourced by recipes/cpu_results.sh and recipes/cpu_tables.sh: strict mode, the repository root, the
+# interpreter (PY), the output root (OUT, default runs/cpu) with its logs/ folder, one thread per process.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+PY=${PY:-.venv/bin/python}
+OUT=${OUT:-runs/cpu}
+mkdir -p "$OUT/logs"
+export OMP_NUM_THREADS=1
