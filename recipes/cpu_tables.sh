@@ -8,19 +8,15 @@
 #
 # A 512^2 step costs far more than a 64^2 one, so on 2 CPU cores the transfer settings run on fewer unseen
 # simulators than the training setting's 20 x 3; the tables print the simulators x trials of every row.
-# Writes runs/cpu/transfer/<method>/ (evaluate.py folders), runs/cpu/table6/ and runs/cpu/table7/
+# Writes runs/cpu/transfer/<method><TAG>/ (evaluate.py folders), runs/cpu/table6/ and runs/cpu/table7/
 # (compare.md and curves.png).
-set -euo pipefail
-cd "$(dirname "$0")/.."
-PY=${PY:-.venv/bin/python}
-OUT=${OUT:-runs/cpu}
+source "$(dirname "$0")/cpu_common.sh"
 SIMS=${TRANSFER_SIMS:-2}
 TRIALS=${TRANSFER_TRIALS:-1}
 METHODS=${TRANSFER_METHODS:-"meta_sac sac_random sac_fixed"}
 STAGES=${STAGES:-"transfer tables"}
 SETTINGS=${TRANSFER_SETTINGS:-res512,sph}   # any of res512, res256, sph
 SCRIPTED=${TRANSFER_SCRIPTED:-1}   # 0: skip the scripted baseline's transfer evaluation
-export OMP_NUM_THREADS=1
 
 # the paper's ranges at every setting (sac_fixed was trained on one simulator; the others on these ranges)
 transfer=(settings=[$SETTINGS] num_simulators="$SIMS" trials="$TRIALS" batch_size="$SIMS" video=false
