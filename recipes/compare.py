@@ -1,7 +1,9 @@
 """Compare finished runs: one Table 6/7-form table and overlaid training curves (Figure 9 form).
 
     python recipes/compare.py 'runs={meta-RL: runs/cpu/scoop/meta_sac, SAC: runs/cpu/scoop/sac_random}'
-    python recipes/compare.py 'runs={...}' 'curves=[eval/metric]' title="targeted scooping" out=fig9.png
+    python recipes/compare.py 'runs={...}' 'curves=[eval/metric]' "title='targeted scooping'" out=fig9.png
+
+(hydra's override grammar needs the inner quotes around a title with spaces or parentheses.)
 
 Reads each run folder's ``results.json`` (a training recipe's final protocol,
 or ``recipes/evaluate.py``'s) and CSV log; writes ``compare.md`` (the table

@@ -72,7 +72,7 @@ class RunLogger:
 
     @property
     def csv_dir(self) -> Path:
-        return self.run_dir / "csv" / "scalars"  # where read_scalars looks
+        return scalars_dir(self.run_dir)
 
     def log_scalars(self, metrics: dict, step: int) -> None:
         """Log each ``name: value`` at ``step`` (frames collected so far)."""
@@ -102,9 +102,14 @@ class RunLogger:
             self.wandb = None
 
 
+def scalars_dir(run_dir) -> Path:
+    """Where a run folder's CSV log keeps one ``<name>.csv`` per metric (TorchRL's CSVLogger layout)."""
+    return Path(run_dir) / "csv" / "scalars"
+
+
 def read_scalars(run_dir, name: str) -> list[tuple[int, float]]:
     """(step, value) rows of metric ``name`` from a run folder's CSV log (empty if never logged)."""
-    path = Path(run_dir) / "csv" / "scalars" / f"{name}.csv"
+    path = scalars_dir(run_dir) / f"{name}.csv"
     if not path.is_file():
         return []
     with open(path) as fh:
