@@ -23,7 +23,11 @@ resume: true               # continue from <run dir>/checkpoint.pt when it exist
 train:
   env_batch_size: 8        # scenes simulated together; one episode each per iteration
   total_frames: 240000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
-  random_iterations: 2     # first iterations act uniformly at random (fills the buffer)
+  prefill:                 # the first iterations' behaviour policy, which fills the buffer
+    policy: scripted       # scripted: the scripted controller + noise (demonstrations; a CPU-budget aid);
+                           # random: uniform actions (the paper)
+    iterations: 4
+    noise: 0.2             # scripted: std of the Gaussian action noise (actions span [-1, 1])
   updates_per_iteration: 300
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples

@@ -29,8 +29,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_fluid.envs import comparison_table, evaluate, record_episode
 from torchrl_fluid.sim import init_taichi
-from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_buffer,
-                                    make_collector, make_env, make_scripted_policy, plot_curves, resolve_encoder,
+from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_behaviour_policy,
+                                    make_buffer, make_collector, make_env, make_scripted_policy, plot_curves, resolve_encoder,
                                     rng_state, save_checkpoint, set_rng_state)
 
 CURVES = ["train/episode_return", "train/metric", "train/loss_qvalue", "train/loss_actor", "train/alpha", "eval/metric"]
@@ -92,8 +92,9 @@ def train(cfg: DictConfig) -> dict:
     frames_per_batch = workers * B * env.max_steps  # one whole episode per scene of every worker
     total_frames = int(cfg.train.total_frames)
     remaining = max(total_frames - frames, frames_per_batch)
-    random_frames = max(int(cfg.train.random_iterations) * frames_per_batch - frames, 0)
-    collector = make_collector(cfg.collector, env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr), policy,
+    prefill_frames = int(cfg.train.prefill.iterations) * frames_per_batch  # demonstrations or random actions
+    behaviour, random_frames = make_behaviour_policy(cfg.train.prefill, env, policy, max(prefill_frames - frames, 0))
+    collector = make_collector(cfg.collector, env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr), behaviour,
                                frames_per_batch, remaining, env=env, init_random_frames=random_frames)
     if ckpt:
         set_rng_state(ckpt["rng"])  # after the collector's construction, which draws from the RNG
@@ -119,9 +120,11 @@ def train(cfg: DictConfig) -> dict:
             sample = buffer.sample(int(cfg.train.num_trajectories), int(cfg.train.steps_per_trajectory))
             losses.append(agent.update(sample))
         update_s = time.time() - t0
-        collector.update_policy_weights_()
         iteration += 1
         frames += batch.numel()
+        if getattr(behaviour, "active", False) and frames >= prefill_frames:
+            behaviour.finish()  # demonstrations done: the learner acts from the next episode on
+        collector.update_policy_weights_()  # (carries the switch to multi-process workers)
         last = batch[:, -1]["next"]
         metrics = {
             "train/episode_return": float(batch["next", "reward"].sum(-2).mean()),

@@ -20,7 +20,8 @@ encoder:
 train:
   env_batch_size: 4
   total_frames: 2400
-  random_iterations: 1
+  prefill:
+    iterations: 1
   updates_per_iteration: 100
   eval_every: 0
 evaluation:

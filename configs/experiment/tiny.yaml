@@ -22,7 +22,8 @@ encoder:
 train:
   env_batch_size: 4           # the shapes of the env tests' simulators: Taichi's cache serves both
   total_frames: 160
-  random_iterations: 1
+  prefill:
+    iterations: 1
   updates_per_iteration: 3
   num_trajectories: 4
   steps_per_trajectory: 2

@@ -18,6 +18,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
 from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
 from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
+from ..modules.prefill import PrefillPolicy, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
 from ..objectives import make_meta_sac
 from ..transforms import TaskReorder, VelocityEncoding
@@ -29,6 +30,7 @@ log = logging.getLogger("torchrl_fluid.training")
 #: parameters too, so the metric's radius stays with its ball).
 REORDER_KEYS = (*DEFAULT_BALL_KEYS, ("sim_params", "ball_radius"), ("sim_params", "density_ratio"))
 COLLECTORS = ("single", "multi", "ray")
+PREFILL_POLICIES = ("random", "scripted")
 
 
 def _plain(cfg) -> dict:
@@ -203,6 +205,32 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
         return Collector([env_fn] * workers, policy, backend="ray",
                          backend_options=dict(cfg.get("ray_options", {})), **common)
     raise ValueError(f"collector.kind must be one of {COLLECTORS}; got {kind!r}")
+
+
+def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int):
+    """The collector's policy and its ``init_random_frames`` for ``train.prefill``.
+
+    ``prefill.policy``: ``"random"`` (the paper: uniform actions for the first
+    ``prefill_frames``, through the collector's ``init_random_frames``) or
+    ``"scripted"`` (the scripted controller plus ``prefill.noise`` Gaussian
+    action noise, a :class:`~torchrl_fluid.modules.prefill.PrefillPolicy`
+    that the training loop switches to ``policy`` with ``finish()`` once
+    ``prefill_frames`` are collected). ``prefill_frames`` is what is left of
+    the prefill (0 on a resumed run past it).
+
+    Returns:
+        (policy for the collector, init_random_frames).
+    """
+    cfg = _plain(prefill_cfg)
+    kind = cfg.get("policy", "random")
+    if kind not in PREFILL_POLICIES:
+        raise ValueError(f"train.prefill.policy must be one of {PREFILL_POLICIES}; got {kind!r}")
+    if int(cfg.get("iterations", 0)) < 0:
+        raise ValueError(f"train.prefill.iterations must be >= 0; got {cfg.get('iterations')}")
+    if kind == "random":
+        return policy, int(prefill_frames)
+    demonstrator = noisy_policy(make_scripted_policy(env), env.action_spec, float(cfg.get("noise", 0.0)))
+    return PrefillPolicy(policy, demonstrator, active=prefill_frames > 0), 0
 
 
 def make_scripted_policy(env):

@@ -1,0 +1,91 @@
+"""PrefillPolicy hands over from the demonstrator to the learner, in one process and across workers."""
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_fluid.envs.toy import MultiGoalEnv
+from torchrl_fluid.modules import PrefillPolicy, noisy_policy
+from torchrl_fluid.training import make_behaviour_policy
+
+B, HORIZON = 4, 5
+
+
+class ConstantAction(torch.nn.Module):
+    """Writes the same action everywhere (picklable, for the worker processes)."""
+
+    def __init__(self, value: float):
+        super().__init__()
+        self.value = float(value)
+
+    def forward(self, spoon: torch.Tensor) -> torch.Tensor:
+        return torch.full_like(spoon, self.value)
+
+
+def constant(value: float) -> TensorDictModule:
+    return TensorDictModule(ConstantAction(value), in_keys=["spoon"], out_keys=["action"])
+
+
+def make_env() -> MultiGoalEnv:
+    return MultiGoalEnv(batch_size=B, horizon=HORIZON, seed=0)
+
+
+def switched_batches(collector, policy: PrefillPolicy) -> list[torch.Tensor]:
+    """Actions of two batches, with finish() + update_policy_weights_() between them."""
+    actions = []
+    for i, batch in enumerate(collector):
+        actions.append(batch["action"])
+        if i == 0:
+            policy.finish()
+            collector.update_policy_weights_()
+        if i == 1:
+            break
+    collector.shutdown()
+    return actions
+
+
+def test_single_process_collector_switches_at_the_batch_boundary():
+    policy = PrefillPolicy(constant(-0.5), constant(0.5))
+    assert policy.active
+    collector = Collector(make_env(), policy, frames_per_batch=B * HORIZON, total_frames=4 * B * HORIZON,
+                          reset_at_each_iter=True)
+    first, second = switched_batches(collector, policy)
+    assert torch.all(first == 0.5) and torch.all(second == -0.5)
+    assert not policy.active
+
+
+def test_multi_process_workers_receive_the_switch_with_the_weights():
+    policy = PrefillPolicy(constant(-0.5), constant(0.5))
+    collector = MultiSyncCollector([make_env], policy, frames_per_batch=B * HORIZON, total_frames=4 * B * HORIZON,
+                                   reset_at_each_iter=True)
+    first, second = switched_batches(collector, policy)
+    assert torch.all(first == 0.5), "the worker did not start with the demonstrator"
+    assert torch.all(second == -0.5), "the worker kept the demonstrator after finish() + update_policy_weights_()"
+
+
+def test_noisy_policy_perturbs_within_the_spec_and_only_when_exploring():
+    env = make_env()
+    td = env.reset()
+    noisy = noisy_policy(constant(0.9), env.action_spec, sigma=0.5)
+    with set_exploration_type(ExplorationType.RANDOM):
+        actions = torch.stack([noisy(td.clone())["action"] for _ in range(50)])
+    assert actions.std() > 0.1, "no noise under random exploration"
+    assert actions.max() <= 1.0 and actions.min() >= -1.0, "noise left the action spec"
+    assert (actions < 0.9).any() and (actions > 0.8).any()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert torch.all(noisy(td.clone())["action"] == 0.9)
+    assert noisy_policy(constant(0.9), env.action_spec, sigma=0.0).module is not None  # sigma 0: the policy itself
+    with pytest.raises(ValueError, match="std >= 0"):
+        noisy_policy(constant(0.9), env.action_spec, sigma=-0.1)
+
+
+def test_make_behaviour_policy_validates_and_maps_random_to_init_random_frames():
+    env, learner = make_env(), constant(-0.5)
+    assert make_behaviour_policy({"policy": "random", "iterations": 2}, env, learner, 40) == (learner, 40)
+    with pytest.raises(ValueError, match=r"train.prefill.policy must be one of \('random', 'scripted'\)"):
+        make_behaviour_policy({"policy": "expert"}, env, learner, 40)
+    with pytest.raises(ValueError, match="iterations must be >= 0"):
+        make_behaviour_policy({"policy": "random", "iterations": -1}, env, learner, 0)

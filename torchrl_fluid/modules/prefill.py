@@ -1,0 +1,70 @@
+"""A behaviour policy that fills the replay buffer with demonstrations before the learner acts.
+
+Off-policy RL on a sparse reward (no ball in the spoon, no reward) spends
+its first hours finding the reward at all. Seeding the buffer with episodes
+of a scripted controller (plus Gaussian noise, so the critic sees actions
+around the demonstrations) is the standard remedy (e.g. DDPG from
+demonstrations, Vecerik et al. 2017); the learner then improves on what the
+demonstrator does. The paper starts from uniform random actions instead;
+``train.prefill.policy`` picks either.
+
+:class:`PrefillPolicy` holds both policies and a switch. The switch is a
+registered buffer, so a multi-process collector's ``update_policy_weights_()``
+carries it to the workers with the weights.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.modules import AdditiveGaussianModule
+
+
+def noisy_policy(policy: TensorDictModuleBase, action_spec, sigma: float) -> TensorDictModuleBase:
+    """``policy`` followed by constant Gaussian action noise of std ``sigma``, kept inside ``action_spec``.
+
+    The noise is TorchRL's :class:`~torchrl.modules.AdditiveGaussianModule`
+    (not annealed): it applies under the collector's default (random)
+    exploration and is off under deterministic exploration.
+    """
+    sigma = float(sigma)
+    if not sigma >= 0.0:
+        raise ValueError(f"the prefill noise must be a std >= 0; got {sigma!r}")
+    if sigma == 0.0:
+        return policy
+    noise = AdditiveGaussianModule(spec=action_spec, sigma_init=sigma, sigma_end=sigma, annealing_num_steps=1,
+                                   safe=True)
+    return TensorDictSequential(policy, noise)
+
+
+class PrefillPolicy(TensorDictModuleBase):
+    """Acts with ``prefill`` while :attr:`active`, then with ``policy``.
+
+    Args:
+        policy: the learner's acting policy.
+        prefill: the demonstrator (e.g. :func:`noisy_policy` over the scripted controller).
+        active: whether to start with the demonstrator. Switch at an episode
+            boundary with :meth:`finish`; the acting policies keep per-episode
+            state (the online context of z), so a mid-episode switch would hand
+            the learner an episode it did not start.
+    """
+
+    def __init__(self, policy: TensorDictModuleBase, prefill: TensorDictModuleBase, active: bool = True):
+        super().__init__()
+        self.policy = policy
+        self.prefill = prefill
+        self.in_keys = list(dict.fromkeys([*policy.in_keys, *prefill.in_keys]))
+        self.out_keys = list(dict.fromkeys([*policy.out_keys, *prefill.out_keys]))
+        self.register_buffer("_active", torch.tensor(bool(active)))
+
+    @property
+    def active(self) -> bool:
+        """Whether the demonstrator acts."""
+        return bool(self._active)
+
+    def finish(self) -> None:
+        """Hand over to the learner (for the next episode on)."""
+        self._active.fill_(False)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.prefill(tensordict) if self.active else self.policy(tensordict)
