@@ -93,7 +93,8 @@ def train(cfg: DictConfig) -> dict:
     total_frames = int(cfg.train.total_frames)
     remaining = max(total_frames - frames, frames_per_batch)
     prefill_frames = int(cfg.train.prefill.iterations) * frames_per_batch  # demonstrations or random actions
-    behaviour, random_frames = make_behaviour_policy(cfg.train.prefill, env, policy, max(prefill_frames - frames, 0))
+    behaviour, random_frames = make_behaviour_policy(cfg.train.prefill, env, policy, max(prefill_frames - frames, 0),
+                                                     bc_weight=float(cfg.algo.agent.get("bc_weight", 0.0)))
     collector = make_collector(cfg.collector, env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr), behaviour,
                                frames_per_batch, remaining, env=env, init_random_frames=random_frames)
     if ckpt:

@@ -13,4 +13,5 @@ agent:
   tau: 0.005
   lr: 3.0e-4
   encoder_lr: 3.0e-4
-  alpha_init: 1.0
+  alpha_init: 0.1          # CPU default (SAC's usual 1.0 keeps a 2-hour run near-uniform for ~30 iterations)
+  bc_weight: 1.0           # CPU default: Q-filtered cloning of the prefill demonstrations (0: the paper's SAC)

@@ -89,3 +89,19 @@ def test_make_behaviour_policy_validates_and_maps_random_to_init_random_frames()
         make_behaviour_policy({"policy": "expert"}, env, learner, 40)
     with pytest.raises(ValueError, match="iterations must be >= 0"):
         make_behaviour_policy({"policy": "random", "iterations": -1}, env, learner, 0)
+
+
+def test_behaviour_cloning_needs_demonstrations():
+    env, learner = make_env(), constant(-0.5)
+    with pytest.raises(ValueError, match="train.prefill.policy=random records none"):
+        make_behaviour_policy({"policy": "random", "iterations": 2}, env, learner, 40, bc_weight=1.0)
+
+
+def test_prefill_policy_marks_the_demonstrated_steps():
+    policy = PrefillPolicy(constant(-0.5), constant(0.5))
+    env = make_env()
+    shown = env.rollout(3, policy)
+    policy.finish()
+    own = env.rollout(3, policy)
+    assert shown["demonstration"].shape == (B, 3, 1) and shown["demonstration"].all()
+    assert not own["demonstration"].any()

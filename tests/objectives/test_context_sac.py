@@ -117,3 +117,83 @@ def test_context_loss_requires_sac_v1():
     v2 = SACLoss(agent.actor, agent.qvalue, target_entropy=-1.0)
     with pytest.raises(ValueError, match="SAC v1"):
         ContextSACLoss(v2)
+
+
+class _Constant(torch.nn.Module):
+    def __init__(self, value: float):
+        super().__init__()
+        self.value = value
+
+    def forward(self, obs):
+        return torch.full_like(obs, self.value)
+
+
+def _bc_agent_and_batch(bc_weight=1.0, demo_value=0.8):
+    """An agent with behaviour cloning and a batch drawn from one demonstrated and one own rollout."""
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_fluid.modules import PrefillPolicy
+
+    torch.manual_seed(0)
+    env = HiddenGainEnv(batch_size=8, horizon=6)
+    agent = make_meta_sac({**SMALL, "bc_weight": bc_weight}, env.observation_spec, env.action_spec)
+    demonstrator = TensorDictModule(_Constant(demo_value), in_keys=["observation"], out_keys=["action"])
+    behaviour = PrefillPolicy(agent.policy(), demonstrator)
+    buf = TrajectoryReplayBuffer(50, 6, context_length=3, exclude_keys=agent.transient_keys)
+    with torch.no_grad():
+        buf.extend(env.rollout(6, behaviour, break_when_any_done=False))
+        behaviour.finish()
+        buf.extend(env.rollout(6, behaviour, break_when_any_done=False))
+    return agent, buf
+
+
+def _own_action(agent, batch):
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = batch["transitions"].reshape(-1).clone()
+        td.set("z", agent.context_encoder(batch["context"])[0].unsqueeze(1).expand(-1, 4, -1).reshape(td.shape[0], -1))
+        return agent.actor(td)["action"]
+
+
+def test_bc_term_pulls_the_actor_to_demonstrations_the_critic_prefers(monkeypatch):
+    agent, buf = _bc_agent_and_batch()
+    loss = agent.loss_module
+    batch = buf.sample(16, 4)
+    demo = batch["transitions", "demonstration"]
+    losses = loss(batch)
+    assert float(losses["bc_demos"]) == pytest.approx(float(demo.float().mean()))
+    assert 0.0 < float(losses["bc_demos"]) < 1.0
+    # a critic that rates actions by their closeness to the demonstrated 0.8: every demonstration is kept
+    monkeypatch.setattr(loss, "q_min", lambda td, action: -((action - 0.8) ** 2).sum(-1))
+    opt = torch.optim.Adam(agent.actor.parameters(), lr=1e-2)
+    demo_batch = buf.sample(16, 4)
+    start = (_own_action(agent, demo_batch) - 0.8).abs().mean()
+    for _ in range(150):
+        out = loss(buf.sample(16, 4))
+        assert float(out["bc_kept"]) == 1.0
+        opt.zero_grad()
+        out["loss_bc"].backward()
+        opt.step()
+    end = (_own_action(agent, demo_batch) - 0.8).abs().mean()
+    assert end < 0.1 < start, f"the actor's action stayed {float(end):.3f} from the demonstrations (from {float(start):.3f})"
+
+
+def test_q_filter_drops_demonstrations_the_critic_rates_below_the_actor(monkeypatch):
+    agent, buf = _bc_agent_and_batch()
+    loss = agent.loss_module
+    monkeypatch.setattr(loss, "q_min", lambda td, action: torch.zeros(action.shape[0]))  # no action is better
+    out = loss(buf.sample(16, 4))
+    assert float(out["loss_bc"]) == 0.0 and float(out["bc_kept"]) == 0.0 and float(out["bc_demos"]) > 0.0
+
+
+def test_bc_term_is_off_without_weight_or_demonstrations():
+    agent, buf = _bc_agent_and_batch(bc_weight=0.0)
+    out = agent.loss_module(buf.sample(16, 4))
+    assert float(out["loss_bc"]) == 0.0 and float(out["bc_demos"]) == 0.0
+    agent, batch = _agent_and_batch()  # no "demonstration" entry at all
+    out = agent.loss_module(batch)
+    assert float(out["loss_bc"]) == 0.0
+    with pytest.raises(ValueError, match="bc_weight must be >= 0"):
+        make_meta_sac({**SMALL, "bc_weight": -1.0}, HiddenGainEnv(batch_size=2, horizon=3).observation_spec,
+                      HiddenGainEnv(batch_size=2, horizon=3).action_spec)

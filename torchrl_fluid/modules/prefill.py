@@ -10,7 +10,10 @@ demonstrator does. The paper starts from uniform random actions instead;
 
 :class:`PrefillPolicy` holds both policies and a switch. The switch is a
 registered buffer, so a multi-process collector's ``update_policy_weights_()``
-carries it to the workers with the weights.
+carries it to the workers with the weights. Every step it acts it writes
+``"demonstration"`` (bool, one per scene): true for the demonstrator's steps,
+so the loss can tell them apart (:class:`~torchrl_fluid.objectives.ContextSACLoss`'s
+behaviour-cloning term).
 """
 from __future__ import annotations
 
@@ -43,18 +46,21 @@ class PrefillPolicy(TensorDictModuleBase):
     Args:
         policy: the learner's acting policy.
         prefill: the demonstrator (e.g. :func:`noisy_policy` over the scripted controller).
+        demo_key: the entry marking the demonstrator's steps.
         active: whether to start with the demonstrator. Switch at an episode
             boundary with :meth:`finish`; the acting policies keep per-episode
             state (the online context of z), so a mid-episode switch would hand
             the learner an episode it did not start.
     """
 
-    def __init__(self, policy: TensorDictModuleBase, prefill: TensorDictModuleBase, active: bool = True):
+    def __init__(self, policy: TensorDictModuleBase, prefill: TensorDictModuleBase, active: bool = True,
+                 demo_key: str = "demonstration"):
         super().__init__()
         self.policy = policy
         self.prefill = prefill
+        self.demo_key = demo_key
         self.in_keys = list(dict.fromkeys([*policy.in_keys, *prefill.in_keys]))
-        self.out_keys = list(dict.fromkeys([*policy.out_keys, *prefill.out_keys]))
+        self.out_keys = list(dict.fromkeys([*policy.out_keys, *prefill.out_keys, demo_key]))
         self.register_buffer("_active", torch.tensor(bool(active)))
 
     @property
@@ -67,4 +73,7 @@ class PrefillPolicy(TensorDictModuleBase):
         self._active.fill_(False)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return self.prefill(tensordict) if self.active else self.policy(tensordict)
+        active = self.active
+        out = self.prefill(tensordict) if active else self.policy(tensordict)
+        out.set(self.demo_key, torch.full((*out.batch_size, 1), active, dtype=torch.bool, device=out.device))
+        return out

@@ -47,6 +47,8 @@ class MetaSACConfig:
         gamma, tau: discount and soft target update rate.
         lr, encoder_lr: Adam learning rates (actor/critics, encoder).
         alpha_init: initial entropy temperature (learned).
+        bc_weight: weight of the Q-filtered behaviour cloning of demonstrated
+            transitions (:class:`ContextSACLoss`); 0 (the paper) turns it off.
         z_key, action_key: tensordict keys.
     """
 
@@ -64,6 +66,7 @@ class MetaSACConfig:
     lr: float = 3e-4
     encoder_lr: float = 3e-4
     alpha_init: float = 1.0
+    bc_weight: float = 0.0
     z_key: str = "z"
     action_key: str = "action"
 
@@ -196,7 +199,7 @@ def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, acti
                   target_entropy=-float(act_dim))
     sac.set_keys(action=cfg.action_key)
     sac.make_value_estimator(gamma=cfg.gamma)
-    loss = ContextSACLoss(sac, encoder, cfg.kl_weight, cfg.z_key)
+    loss = ContextSACLoss(sac, encoder, cfg.kl_weight, cfg.z_key, bc_weight=cfg.bc_weight)
     updater = SoftUpdate(sac, tau=cfg.tau)
     groups = [{"params": list(sac.parameters()), "lr": cfg.lr}]
     if encoder is not None:

@@ -207,7 +207,7 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     raise ValueError(f"collector.kind must be one of {COLLECTORS}; got {kind!r}")
 
 
-def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int):
+def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int, bc_weight: float = 0.0):
     """The collector's policy and its ``init_random_frames`` for ``train.prefill``.
 
     ``prefill.policy``: ``"random"`` (the paper: uniform actions for the first
@@ -216,7 +216,8 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
     action noise, a :class:`~torchrl_fluid.modules.prefill.PrefillPolicy`
     that the training loop switches to ``policy`` with ``finish()`` once
     ``prefill_frames`` are collected). ``prefill_frames`` is what is left of
-    the prefill (0 on a resumed run past it).
+    the prefill (0 on a resumed run past it). ``bc_weight`` is the agent's
+    behaviour-cloning weight: it needs demonstrations to imitate.
 
     Returns:
         (policy for the collector, init_random_frames).
@@ -228,6 +229,10 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
     if int(cfg.get("iterations", 0)) < 0:
         raise ValueError(f"train.prefill.iterations must be >= 0; got {cfg.get('iterations')}")
     if kind == "random":
+        if bc_weight > 0:
+            raise ValueError(f"algo.agent.bc_weight={bc_weight} imitates demonstrations, and "
+                             "train.prefill.policy=random records none: use train.prefill.policy=scripted "
+                             "or algo.agent.bc_weight=0")
         return policy, int(prefill_frames)
     demonstrator = noisy_policy(make_scripted_policy(env), env.action_spec, float(cfg.get("noise", 0.0)))
     return PrefillPolicy(policy, demonstrator, active=prefill_frames > 0), 0
