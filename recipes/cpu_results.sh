@@ -5,6 +5,7 @@
 #
 #     bash recipes/cpu_results.sh                 # FRAMES=48000 HOURS=1.6 by default
 #     FRAMES=240000 HOURS=2 RUNS="scoop/meta_sac" bash recipes/cpu_results.sh
+#     SCRIPTED=0 ...                              # skip the scripted baseline (already measured)
 #
 # Every run gets the same frame budget (FRAMES env steps, HOURS as a wall-clock cap), one torch and one
 # Taichi thread, and the same pretrained velocity encoder; the six run at once, so on a 2-core machine
@@ -16,6 +17,7 @@ FRAMES=${FRAMES:-48000}
 HOURS=${HOURS:-1.6}
 RUNS=${RUNS:-"scoop/meta_sac scoop/sac_random scoop/sac_fixed targeted_scoop/meta_sac targeted_scoop/no_her targeted_scoop/no_task_repr"}
 ENCODER=$OUT/encoder/velocity_encoder.pt
+SCRIPTED=${SCRIPTED:-1}   # 1: the meta-RL runs also evaluate the scripted baseline
 
 if [[ ! -f $ENCODER ]]; then  # one encoder for every run (the velocity fields of 64^2 Scoop2D)
   $PY recipes/pretrain_encoder.py taichi.num_threads=1 hydra.run.dir="$OUT/encoder" > "$OUT/logs/encoder.log" 2>&1
@@ -28,7 +30,7 @@ for run in $RUNS; do
   bench=${run%%/*}; variant=${run##*/}
   args=("${common[@]}" hydra.run.dir="$OUT/$bench/$variant")
   if [[ $variant == meta_sac ]]; then
-    args+=(evaluation.scripted=true)
+    args+=(evaluation.scripted=$([[ $SCRIPTED == 1 ]] && echo true || echo false))
   else
     args+=(experiment="$variant" evaluation.scripted=false)
   fi
