@@ -28,6 +28,7 @@ train:
                            # random: uniform actions (the paper)
     iterations: 4
     noise: 0.2             # scripted: std of the Gaussian action noise (actions span [-1, 1])
+    demo_scenes: 2         # scripted: scenes per batch the demonstrator keeps acting in afterwards
   updates_per_iteration: 300
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples

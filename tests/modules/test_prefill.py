@@ -105,3 +105,14 @@ def test_prefill_policy_marks_the_demonstrated_steps():
     own = env.rollout(3, policy)
     assert shown["demonstration"].shape == (B, 3, 1) and shown["demonstration"].all()
     assert not own["demonstration"].any()
+
+
+def test_demonstrator_keeps_its_scenes_after_the_handover():
+    policy = PrefillPolicy(constant(-0.5), constant(0.5), active=False, demo_rows=1)
+    td = make_env().rollout(3, policy)
+    assert torch.all(td["action"][0] == 0.5) and torch.all(td["action"][1:] == -0.5)
+    assert td["demonstration"][0].all() and not td["demonstration"][1:].any()
+    with pytest.raises(ValueError, match="demo_rows must be >= 0"):
+        PrefillPolicy(constant(-0.5), constant(0.5), demo_rows=-1)
+    with pytest.raises(ValueError, match="demo_scenes needs a demonstrator"):
+        make_behaviour_policy({"policy": "random", "iterations": 2, "demo_scenes": 1}, make_env(), constant(0.0), 40)

@@ -197,3 +197,12 @@ def test_bc_term_is_off_without_weight_or_demonstrations():
     with pytest.raises(ValueError, match="bc_weight must be >= 0"):
         make_meta_sac({**SMALL, "bc_weight": -1.0}, HiddenGainEnv(batch_size=2, horizon=3).observation_spec,
                       HiddenGainEnv(batch_size=2, horizon=3).action_spec)
+
+
+def test_bc_without_the_filter_imitates_every_demonstration(monkeypatch):
+    agent, buf = _bc_agent_and_batch()
+    loss = agent.loss_module
+    loss.bc_filter = False
+    monkeypatch.setattr(loss, "q_min", lambda td, action: torch.zeros(action.shape[0]))  # would drop them all
+    out = loss(buf.sample(16, 4))
+    assert float(out["bc_kept"]) == 1.0 and float(out["loss_bc"]) > 0.0

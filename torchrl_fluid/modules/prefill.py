@@ -41,12 +41,15 @@ def noisy_policy(policy: TensorDictModuleBase, action_spec, sigma: float) -> Ten
 
 
 class PrefillPolicy(TensorDictModuleBase):
-    """Acts with ``prefill`` while :attr:`active`, then with ``policy``.
+    """Acts with ``prefill`` while :attr:`active`, then with ``policy`` (in all but ``demo_rows`` scenes).
 
     Args:
         policy: the learner's acting policy.
         prefill: the demonstrator (e.g. :func:`noisy_policy` over the scripted controller).
         demo_key: the entry marking the demonstrator's steps.
+        demo_rows: after :meth:`finish`, the demonstrator keeps acting in the
+            first ``demo_rows`` scenes of every batch (0: the learner acts in
+            all), so demonstrations keep coming in beside the learner's episodes.
         active: whether to start with the demonstrator. Switch at an episode
             boundary with :meth:`finish`; the acting policies keep per-episode
             state (the online context of z), so a mid-episode switch would hand
@@ -54,8 +57,11 @@ class PrefillPolicy(TensorDictModuleBase):
     """
 
     def __init__(self, policy: TensorDictModuleBase, prefill: TensorDictModuleBase, active: bool = True,
-                 demo_key: str = "demonstration"):
+                 demo_key: str = "demonstration", demo_rows: int = 0):
         super().__init__()
+        if int(demo_rows) < 0:
+            raise ValueError(f"demo_rows must be >= 0; got {demo_rows}")
+        self.demo_rows = int(demo_rows)
         self.policy = policy
         self.prefill = prefill
         self.demo_key = demo_key
@@ -74,6 +80,18 @@ class PrefillPolicy(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         active = self.active
-        out = self.prefill(tensordict) if active else self.policy(tensordict)
-        out.set(self.demo_key, torch.full((*out.batch_size, 1), active, dtype=torch.bool, device=out.device))
+        if active:
+            out = self.prefill(tensordict)
+            shown = torch.ones((*out.batch_size, 1), dtype=torch.bool, device=out.device)
+        else:
+            rows = min(self.demo_rows, tensordict.batch_size[0] if tensordict.batch_dims else 0)
+            shown_action = self.prefill(tensordict.clone(False)).get("action") if rows else None
+            out = self.policy(tensordict)
+            shown = torch.zeros((*out.batch_size, 1), dtype=torch.bool, device=out.device)
+            if rows:
+                shown[:rows] = True
+                action = out.get("action").clone()
+                action[:rows] = shown_action[:rows]
+                out.set("action", action)
+        out.set(self.demo_key, shown)
         return out

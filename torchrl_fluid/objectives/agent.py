@@ -49,6 +49,8 @@ class MetaSACConfig:
         alpha_init: initial entropy temperature (learned).
         bc_weight: weight of the Q-filtered behaviour cloning of demonstrated
             transitions (:class:`ContextSACLoss`); 0 (the paper) turns it off.
+        bc_filter: keep only the demonstrations the critic rates above the
+            actor's action (the Q-filter); False imitates them all.
         z_key, action_key: tensordict keys.
     """
 
@@ -67,6 +69,7 @@ class MetaSACConfig:
     encoder_lr: float = 3e-4
     alpha_init: float = 1.0
     bc_weight: float = 0.0
+    bc_filter: bool = True
     z_key: str = "z"
     action_key: str = "action"
 
@@ -199,7 +202,8 @@ def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, acti
                   target_entropy=-float(act_dim))
     sac.set_keys(action=cfg.action_key)
     sac.make_value_estimator(gamma=cfg.gamma)
-    loss = ContextSACLoss(sac, encoder, cfg.kl_weight, cfg.z_key, bc_weight=cfg.bc_weight)
+    loss = ContextSACLoss(sac, encoder, cfg.kl_weight, cfg.z_key, bc_weight=cfg.bc_weight,
+                          bc_filter=cfg.bc_filter)
     updater = SoftUpdate(sac, tau=cfg.tau)
     groups = [{"params": list(sac.parameters()), "lr": cfg.lr}]
     if encoder is not None:

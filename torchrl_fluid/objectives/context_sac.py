@@ -15,7 +15,10 @@ batch (transitions whose ``demo_key`` entry is true, written by
 al. 2018 ("Overcoming exploration in RL with demonstrations"): a demonstrated
 action pulls the actor's deterministic action only where the critic rates it
 above the actor's own, so the learner can leave a demonstration it has
-learned to beat.
+learned to beat. ``bc_filter=False`` drops the filter (plain behaviour
+cloning beside the SAC actor loss, as TD3+BC does): the critic of a short
+run can overrate the actor's untried actions and filter every
+demonstration out.
 """
 from __future__ import annotations
 
@@ -40,6 +43,7 @@ class ContextSACLoss(LossModule):
         bc_weight: weight of the Q-filtered behaviour-cloning term on
             demonstrated transitions (0: plain SAC, the paper).
         demo_key: the bool entry that marks a demonstrated transition.
+        bc_filter: apply the Q-filter (False: imitate every demonstration).
 
     Input: a tensordict of batch size ``[M]`` (M trajectories), as returned by
     :meth:`torchrl_fluid.data.TrajectoryReplayBuffer.sample`, with
@@ -59,7 +63,7 @@ class ContextSACLoss(LossModule):
 
     def __init__(self, sac_loss: SACLoss, context_encoder: ContextEncoder | None = None,
                  kl_weight: float = 0.1, z_key: str = "z", bc_weight: float = 0.0,
-                 demo_key: str = "demonstration"):
+                 demo_key: str = "demonstration", bc_filter: bool = True):
         super().__init__()
         if not isinstance(sac_loss, SACLoss):
             raise ValueError(f"sac_loss must be a torchrl SACLoss; got {type(sac_loss).__name__}")
@@ -75,6 +79,7 @@ class ContextSACLoss(LossModule):
         self.z_key = z_key
         self.bc_weight = float(bc_weight)
         self.demo_key = demo_key
+        self.bc_filter = bool(bc_filter)
 
     def infer_z(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(z sample with gradient, loc, scale) of q(z | context), one row per trajectory."""
@@ -107,8 +112,11 @@ class ContextSACLoss(LossModule):
                 sac.actor_network, preserve_module_state=False):
             own = sac.actor_network.get_dist(d.clone(False)).deterministic_sample
         shown = d.get(sac.tensor_keys.action)
-        with torch.no_grad():
-            keep = (self.q_min(d, shown) > self.q_min(d, own.detach())).to(own.dtype)
+        if self.bc_filter:
+            with torch.no_grad():
+                keep = (self.q_min(d, shown) > self.q_min(d, own.detach())).to(own.dtype)
+        else:
+            keep = torch.ones(own.shape[:-1], dtype=own.dtype)
         loss = self.bc_weight * (keep * ((own - shown) ** 2).sum(-1)).mean()
         return loss, demo.float().mean(), keep.mean()
 

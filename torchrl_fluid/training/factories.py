@@ -215,7 +215,8 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
     ``"scripted"`` (the scripted controller plus ``prefill.noise`` Gaussian
     action noise, a :class:`~torchrl_fluid.modules.prefill.PrefillPolicy`
     that the training loop switches to ``policy`` with ``finish()`` once
-    ``prefill_frames`` are collected). ``prefill_frames`` is what is left of
+    ``prefill_frames`` are collected; the demonstrator goes on acting in
+    ``prefill.demo_scenes`` of the batch's scenes). ``prefill_frames`` is what is left of
     the prefill (0 on a resumed run past it). ``bc_weight`` is the agent's
     behaviour-cloning weight: it needs demonstrations to imitate.
 
@@ -233,9 +234,15 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
             raise ValueError(f"algo.agent.bc_weight={bc_weight} imitates demonstrations, and "
                              "train.prefill.policy=random records none: use train.prefill.policy=scripted "
                              "or algo.agent.bc_weight=0")
+        if int(cfg.get("demo_scenes", 0)):
+            raise ValueError("train.prefill.demo_scenes needs a demonstrator: use train.prefill.policy=scripted "
+                             "or train.prefill.demo_scenes=0")
         return policy, int(prefill_frames)
     demonstrator = noisy_policy(make_scripted_policy(env), env.action_spec, float(cfg.get("noise", 0.0)))
-    return PrefillPolicy(policy, demonstrator, active=prefill_frames > 0), 0
+    rows = int(cfg.get("demo_scenes", 0))
+    if not 0 <= rows <= env.batch_size[0]:
+        raise ValueError(f"train.prefill.demo_scenes must be in [0, env_batch_size={env.batch_size[0]}]; got {rows}")
+    return PrefillPolicy(policy, demonstrator, active=prefill_frames > 0, demo_rows=rows), 0
 
 
 def make_scripted_policy(env):
