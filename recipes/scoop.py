@@ -33,7 +33,7 @@ from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, mak
                                     make_buffer, make_collector, make_env, make_scripted_policy, plot_curves, resolve_encoder,
                                     rng_state, save_checkpoint, set_rng_state)
 
-CURVES = ["train/episode_return", "train/metric", "train/loss_qvalue", "train/loss_actor", "train/alpha", "eval/metric"]
+CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor", "train/alpha", "eval/metric"]
 
 
 def iteration_seed(seed: int, iteration: int) -> int:
@@ -126,14 +126,18 @@ def train(cfg: DictConfig) -> dict:
         if getattr(behaviour, "active", False) and frames >= prefill_frames:
             behaviour.finish()  # demonstrations done: the learner acts from the next episode on
         collector.update_policy_weights_()  # (carries the switch to multi-process workers)
-        last = batch[:, -1]["next"]
-        metrics = {
-            "train/episode_return": float(batch["next", "reward"].sum(-2).mean()),
-            "train/metric": float(env.episode_metric(last).mean()),
+        returns = batch["next", "reward"].sum(-2).reshape(-1)
+        ends = env.episode_metric(batch[:, -1]["next"]).reshape(-1)
+        shown = (batch["demonstration"][:, 0].reshape(-1) if "demonstration" in batch.keys()
+                 else torch.zeros_like(returns, dtype=torch.bool))  # episodes the demonstrator acted in
+        metrics = {"train/episode_return": returns[~shown], "train/metric": ends[~shown],
+                   "train/demo_return": returns[shown], "train/demo_metric": ends[shown]}
+        metrics = {k: float(v.mean()) for k, v in metrics.items() if v.numel()}  # the learner's, the demonstrator's
+        metrics.update({
             "train/relabeled": stats["relabeled"],
             "train/buffer_trajectories": len(buffer),
             "time/collect_s": collect_s, "time/update_s": update_s,
-        }
+        })
         for key in losses[0] if losses else ():
             metrics[f"train/{key}"] = float(np.mean([m[key] for m in losses]))
         metrics["train/alpha"] = float(agent.loss_module.sac_loss.log_alpha.detach().exp())
@@ -142,7 +146,8 @@ def train(cfg: DictConfig) -> dict:
             metrics["eval/metric"] = res.mean
         logger.log_scalars(metrics, step=frames)
         bar.update(batch.numel())
-        bar.set_postfix(ret=f"{metrics['train/episode_return']:.2f}", metric=f"{metrics['train/metric']:.2f}",
+        bar.set_postfix(ret=f"{metrics.get('train/episode_return', float('nan')):.2f}",
+                        metric=f"{metrics.get('train/metric', float('nan')):.2f}",
                         collect=f"{collect_s:.0f}s", update=f"{update_s:.0f}s")
         collector.set_seed(iteration_seed(cfg.seed, iteration))
         done = frames >= total_frames or time.time() > deadline
