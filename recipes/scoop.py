@@ -30,10 +30,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_fluid.envs import comparison_table, evaluate, record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_behaviour_policy,
-                                    make_buffer, make_collector, make_env, make_scripted_policy, plot_curves, resolve_encoder,
+                                    make_buffer, make_collector, make_env, make_scripted_policy, plot_curves,
+                                    resolve_encoder,
                                     rng_state, save_checkpoint, set_rng_state)
 
-CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor", "train/alpha", "eval/metric"]
+CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor",
+          "train/alpha", "eval/metric"]
 
 
 def iteration_seed(seed: int, iteration: int) -> int:

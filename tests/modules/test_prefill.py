@@ -77,7 +77,8 @@ def test_noisy_policy_perturbs_within_the_spec_and_only_when_exploring():
     assert (actions < 0.9).any() and (actions > 0.8).any()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         assert torch.all(noisy(td.clone())["action"] == 0.9)
-    assert noisy_policy(constant(0.9), env.action_spec, sigma=0.0).module is not None  # sigma 0: the policy itself
+    base = constant(0.9)
+    assert noisy_policy(base, env.action_spec, sigma=0.0) is base  # sigma 0: the policy itself, no noise module
     with pytest.raises(ValueError, match="std >= 0"):
         noisy_policy(constant(0.9), env.action_spec, sigma=-0.1)
 

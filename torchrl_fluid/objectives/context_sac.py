@@ -40,8 +40,8 @@ class ContextSACLoss(LossModule):
             (then the input needs no ``"context"``).
         kl_weight: beta of equation (7).
         z_key: where z is written for the networks.
-        bc_weight: weight of the Q-filtered behaviour-cloning term on
-            demonstrated transitions (0: plain SAC, the paper).
+        bc_weight: weight of the behaviour-cloning term on demonstrated
+            transitions (0: plain SAC, the paper).
         demo_key: the bool entry that marks a demonstrated transition.
         bc_filter: apply the Q-filter (False: imitate every demonstration).
 
@@ -99,7 +99,7 @@ class ContextSACLoss(LossModule):
         return td_q.get(sac.tensor_keys.state_action_value).min(0)[0].squeeze(-1)
 
     def bc_loss(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(weighted Q-filtered BC loss, demonstrated fraction, kept fraction) on flat transitions ``td``."""
+        """(weighted BC loss, demonstrated fraction, kept fraction) on flat transitions ``td``."""
         zero = torch.zeros(())
         if self.bc_weight == 0.0 or self.demo_key not in td.keys():
             return zero, zero, zero
@@ -116,7 +116,7 @@ class ContextSACLoss(LossModule):
             with torch.no_grad():
                 keep = (self.q_min(d, shown) > self.q_min(d, own.detach())).to(own.dtype)
         else:
-            keep = torch.ones(own.shape[:-1], dtype=own.dtype)
+            keep = torch.ones_like(own[..., 0])
         loss = self.bc_weight * (keep * ((own - shown) ** 2).sum(-1)).mean()
         return loss, demo.float().mean(), keep.mean()
 
