@@ -11,6 +11,11 @@ defaults:
   - _self_
   - experiment: null
 
+env:
+  residual:                # CPU default: the agent corrects the scripted controller (residual RL; null: the paper)
+    base: scripted
+    scale: 0.3             # the correction's size, as a fraction of the action range's half-width
+
 exp_name: scoop
 variant: meta_sac           # which method (experiment presets set it: sac_random, sac_fixed, no_her, ...)
 seed: 0
@@ -24,11 +29,12 @@ train:
   env_batch_size: 8        # scenes simulated together; one episode each per iteration
   total_frames: 240000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
   prefill:                 # the first iterations' behaviour policy, which fills the buffer
-    policy: scripted       # scripted: the scripted controller + noise (demonstrations; a CPU-budget aid);
-                           # random: uniform actions (the paper)
+    policy: random         # random: uniform actions (the paper; with env.residual, random corrections of the
+                           # scripted controller); scripted: the scripted controller + noise (demonstrations,
+                           # needs env.residual=null)
     iterations: 4
     noise: 0.2             # scripted: std of the Gaussian action noise (actions span [-1, 1])
-    demo_scenes: 2         # scripted: scenes per batch the demonstrator keeps acting in afterwards
+    demo_scenes: 0         # scripted: scenes per batch the demonstrator keeps acting in afterwards
   updates_per_iteration: 300
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples

@@ -79,6 +79,9 @@ def train(cfg: DictConfig) -> dict:
     policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
     eval_policy = agent.policy(online=True)
     eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
+    # the scripted baseline acts in absolute actions, so on an env without env.residual
+    baseline_env = (make_env({**eval_env_config(cfg), "residual": None}, int(cfg.evaluation.batch_size), cfg.seed,
+                             encoder_path, task_repr) if cfg.env.get("residual") else eval_env)
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
     iteration, frames = 0, 0
@@ -171,7 +174,8 @@ def train(cfg: DictConfig) -> dict:
     ev = cfg.evaluation
     results = [run_protocol(int(ev.num_simulators), int(ev.trials), cfg.variant, eval_policy)]
     if ev.get("scripted", True):  # a sweep evaluates the scripted baseline in one of its runs only
-        results.append(run_protocol(int(ev.num_simulators), int(ev.trials), "scripted", make_scripted_policy(eval_env)))
+        results.append(run_protocol(int(ev.num_simulators), int(ev.trials), "scripted",
+                                    make_scripted_policy(baseline_env), baseline_env))
     for setting in ev.transfer:
         env_cfg = eval_env_config(cfg)
         env_cfg["distribution"].update(OmegaConf.to_container(setting, resolve=True))
@@ -193,7 +197,7 @@ def train(cfg: DictConfig) -> dict:
         logger.log_video_file("eval/video", video, step=frames)
         summary["video"] = str(video)
     if cfg.video.enabled and ev.get("scripted", True):
-        scripted_video, _ = record_episode(eval_env, make_scripted_policy(eval_env), run_dir / "videos" / "scripted.mp4",
+        scripted_video, _ = record_episode(baseline_env, make_scripted_policy(baseline_env), run_dir / "videos" / "scripted.mp4",
                                            size=int(cfg.video.size), fps=int(cfg.video.fps))
         summary["scripted_video"] = str(scripted_video)
     png = plot_curves(logger, CURVES, run_dir / "curves.png", title=f"{cfg.exp_name} / {cfg.variant}")

@@ -72,17 +72,14 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     run_dir, summary = full_run
     assert summary["iterations"] == 4 and summary["frames"] == 160  # 4 scenes x 10 steps per iteration
     # logs: every iteration's losses and returns in the CSV, wandb's offline run folder beside it
-    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_kl", "train/loss_bc", "train/demo_return",
-                 "train/alpha"):
+    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_kl", "train/alpha", "train/episode_return",
+                 "train/metric"):
         rows = scalars(run_dir, name)
         assert [s for s, _ in rows] == [40, 80, 120, 160], name
         assert all(torch.isfinite(torch.tensor(v)) for _, v in rows)
-    # the first iteration is all demonstrations (tiny: prefill 1 iteration, then 1 of 4 scenes demonstrated):
-    # the learner's own episodes are logged from the second on, apart from the demonstrator's
-    assert [s for s, _ in scalars(run_dir, "train/episode_return")] == [80, 120, 160]
-    assert [s for s, _ in scalars(run_dir, "train/metric")] == [80, 120, 160]
-    demos = dict(scalars(run_dir, "train/bc_demos"))
-    assert demos[40] == 1.0 and all(0.0 < demos[s] < 1.0 for s in (80, 120, 160))
+    # the default acts through the residual on the scripted controller, with random corrections first and no
+    # demonstrator: every episode is the learner's
+    assert not scalars(run_dir, "train/demo_return")
     assert [s for s, _ in scalars(run_dir, "eval/metric")] == [80, 160]  # eval_every=2
     offline = list((run_dir / "wandb").rglob("offline-run-*"))
     assert offline, "wandb wrote no offline run"
@@ -91,6 +88,7 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
 
     ckpt = load_checkpoint(run_dir / "checkpoint.pt")
     assert ckpt["iteration"] == 4 and ckpt["frames"] == 160
+    assert ckpt["config"]["env"]["residual"] == {"base": "scripted", "scale": 0.3}
     assert {"agent", "optimizer", "buffer", "rng", "logger_run_id", "config"} <= set(ckpt)
     assert any(k.endswith("log_alpha") for k in ckpt["agent"])
     assert ckpt["buffer"]["num_inserted"] == 16  # 4 iterations x 4 trajectories
@@ -120,15 +118,24 @@ def test_resumed_run_continues_with_the_same_losses(work, encoder, full_run):
     assert len(ids) == 1, f"the resumed run logged to another wandb run: {ids}"
 
 
-def test_targeted_scoop_recipe_with_her(work, encoder):
+def test_targeted_scoop_recipe_with_her_from_demonstrations(work, encoder):
+    """The demonstration path: no residual, the scripted controller first, then in 1 of the 4 scenes."""
     run_dir = work / "targeted"
     summary = run_recipe("targeted_scoop", run_dir, *TINY, f"encoder.path={encoder}", "logger=csv",
-                         "train.total_frames=80", "video.size=64", "evaluation.scripted=false")
+                         "train.total_frames=120", "video.size=64", "evaluation.scripted=false", "env.residual=null",
+                         "train.prefill.policy=scripted", "train.prefill.demo_scenes=1", "algo.agent.bc_weight=5")
     # evaluation.scripted=false: only the trained controller is evaluated and recorded (a sweep's other runs)
     assert [(r["label"], r["metric"]) for r in summary["results"]] == [("meta_sac", "success")]
     assert "scripted_video" not in summary and not (run_dir / "videos" / "scripted.mp4").exists()
-    assert len(scalars(run_dir, "train/relabeled")) == 2
+    assert len(scalars(run_dir, "train/relabeled")) == 3
     assert Path(summary["video"]).is_file() and (run_dir / "checkpoint.pt").is_file()
+    # the first iteration is all demonstrations; the learner's own episodes are logged from the second on,
+    # apart from the demonstrator's, and the cloning term sees the demonstrated share of each batch
+    assert [s for s, _ in scalars(run_dir, "train/demo_return")] == [40, 80, 120]
+    assert [s for s, _ in scalars(run_dir, "train/episode_return")] == [80, 120]
+    demos = dict(scalars(run_dir, "train/bc_demos"))
+    assert demos[40] == 1.0 and all(0.0 < demos[s] < 1.0 for s in (80, 120))
+    assert all(torch.isfinite(torch.tensor(v)) for _, v in scalars(run_dir, "train/loss_bc"))
 
 
 def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_run):

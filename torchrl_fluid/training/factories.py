@@ -21,7 +21,7 @@ from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
 from ..objectives import make_meta_sac
-from ..transforms import TaskReorder, VelocityEncoding
+from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
 from ..transforms.task_reorder import DEFAULT_BALL_KEYS
 
 log = logging.getLogger("torchrl_fluid.training")
@@ -31,6 +31,7 @@ log = logging.getLogger("torchrl_fluid.training")
 REORDER_KEYS = (*DEFAULT_BALL_KEYS, ("sim_params", "ball_radius"), ("sim_params", "density_ratio"))
 COLLECTORS = ("single", "multi", "ray")
 PREFILL_POLICIES = ("random", "scripted")
+RESIDUAL_BASES = ("scripted",)
 
 
 def _plain(cfg) -> dict:
@@ -47,6 +48,7 @@ def _plain(cfg) -> dict:
 
 def _env_options(env_cfg: Mapping) -> tuple[str, dict]:
     cfg = _plain(env_cfg)
+    cfg.pop("residual", None)  # a transform of make_env, not an option of the benchmark env
     name = cfg.pop("name", None)
     if name is None:
         raise ValueError("the env config needs a 'name' (Scoop2D or TargetedScoop2D)")
@@ -80,13 +82,42 @@ def make_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: 
     (good balls first when ``task_representation``). ``is_init`` marks each
     episode's first step, where :class:`~torchrl_fluid.modules.AdaptivePolicy`
     starts a fresh context (every episode is a new simulator).
+
+    ``env_cfg["residual"]`` (``{"base": "scripted", "scale": s}``; None or
+    absent: off) makes the agent's action a correction of the scripted
+    controller's, :class:`~torchrl_fluid.transforms.ResidualAction`.
     """
     base = make_base_env(env_cfg, batch_size, seed, **overrides)
     transforms = [VelocityEncoding(str(encoder_path), drop_input=True)]
     if task_representation:
         transforms.append(TaskReorder(REORDER_KEYS))
     transforms.append(InitTracker())
+    residual = residual_transform(_plain(env_cfg).get("residual"), base)
+    if residual is not None:
+        transforms.append(residual)
     return TransformedEnv(base, Compose(*transforms))
+
+
+def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction | None:
+    """The :class:`ResidualAction` of ``env.residual`` for ``base_env`` (None when the config is off)."""
+    if not residual_cfg:
+        return None
+    cfg = dict(residual_cfg)
+    unknown = set(cfg) - {"base", "scale"}
+    if unknown:
+        raise ValueError(f"env.residual takes 'base' and 'scale'; got unknown keys {sorted(unknown)}")
+    kind = cfg.get("base", "scripted")
+    if kind not in RESIDUAL_BASES:
+        raise ValueError(f"env.residual.base must be one of {RESIDUAL_BASES}; got {kind!r}")
+    if "scale" not in cfg:
+        raise ValueError("env.residual needs a 'scale' (> 0, a fraction of the action range's half-width)")
+    return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]))
+
+
+def uses_residual(env) -> bool:
+    """Whether ``env`` (a :func:`make_env` env) acts through a :class:`ResidualAction`."""
+    transform = getattr(env, "transform", None)
+    return any(isinstance(t, ResidualAction) for t in (transform if transform is not None else ()))
 
 
 def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True):
@@ -238,6 +269,10 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
             raise ValueError("train.prefill.demo_scenes needs a demonstrator: use train.prefill.policy=scripted "
                              "or train.prefill.demo_scenes=0")
         return policy, int(prefill_frames)
+    if uses_residual(env):
+        raise ValueError("train.prefill.policy=scripted demonstrates absolute actions, and env.residual already "
+                         "adds the scripted controller: use train.prefill.policy=random (random residuals around "
+                         "it) or env.residual=null")
     demonstrator = noisy_policy(make_scripted_policy(env), env.action_spec, float(cfg.get("noise", 0.0)))
     rows = int(cfg.get("demo_scenes", 0))
     if not 0 <= rows <= env.batch_size[0]:
@@ -246,7 +281,14 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
 
 
 def make_scripted_policy(env):
-    """The scripted baseline (privileged: reads ball radii, spoon shape and pool box from ``sim_params``)."""
+    """The scripted baseline (privileged: reads ball radii, spoon shape and pool box from ``sim_params``).
+
+    ``env`` must take absolute actions: on a residual env (``env.residual``)
+    the scripted action would be added to the scripted action.
+    """
+    if uses_residual(env):
+        raise ValueError("the scripted baseline needs an env without env.residual (its actions are absolute; a "
+                         "residual env already adds the scripted action): build one with residual=None")
     base = env.base_env if hasattr(env, "base_env") else env
     return ScriptedScoopPolicy.from_env(base)
 

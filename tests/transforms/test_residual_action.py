@@ -1,0 +1,79 @@
+"""Residual control: a zero residual is the base controller, the applied action is clip(base + scale * a)."""
+import pytest
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.envs import TransformedEnv
+
+import torchrl_fluid
+from torchrl_fluid.envs import ScriptedScoopPolicy
+from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
+from torchrl_fluid.training import make_behaviour_policy, make_env, make_scripted_policy
+from torchrl_fluid.training.factories import uses_residual
+from torchrl_fluid.transforms import ResidualAction
+
+SMALL = dict(distribution={"resolutions": (64,)}, obs_grid=(16, 16))
+STEPS = 30
+
+
+def constant(value: float, batch: int = 2) -> TensorDictModule:
+    """A policy that always outputs ``value`` on every action axis."""
+    return TensorDictModule(lambda spoon: torch.full((spoon.shape[0], 3), value), in_keys=["spoon"],
+                            out_keys=["action"])
+
+
+def test_zero_residual_is_the_base_controller_and_the_data_keeps_the_agents_action():
+    plain = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    scripted = plain.rollout(STEPS, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
+    residual = env.rollout(STEPS, constant(0.0), break_when_any_done=False)
+    assert torch.equal(residual["action"], torch.zeros_like(residual["action"]))  # the agent's action is stored
+    torch.testing.assert_close(residual["next", "applied_action"], scripted["action"])
+    torch.testing.assert_close(residual["next", "spoon"], scripted["next", "spoon"])
+    torch.testing.assert_close(residual["next", "balls"], scripted["next", "balls"])
+    assert scripted["next", "spoon"][:, -1].sub(scripted["spoon"][:, 0]).abs().max() > 0.05  # the spoon moved
+
+
+def test_applied_action_is_the_clipped_sum_and_changes_the_motion():
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.5))
+    shifted = env.rollout(STEPS, constant(1.0), break_when_any_done=False)
+    plain = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    scripted = plain.rollout(STEPS, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
+    first = shifted["next", "applied_action"][:, 0]  # same state at step 0, so the same base action
+    torch.testing.assert_close(first, (scripted["action"][:, 0] + 0.5).clamp(-1, 1))
+    assert shifted["next", "applied_action"].abs().max() <= 1.0
+    assert not torch.allclose(shifted["next", "spoon"], scripted["next", "spoon"])
+
+
+def test_bad_scale_and_missing_action_are_named():
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=1, seed=0, **SMALL)
+    for scale in (0.0, -0.2, float("nan")):
+        with pytest.raises(ValueError, match="residual scale must be > 0"):
+            ResidualAction(ScriptedScoopPolicy.from_env(base), scale=scale)
+    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
+    td = env.reset()
+    with pytest.raises(KeyError, match="needs the agent's 'action'"):
+        env.transform.inv(td)
+
+
+@pytest.fixture
+def encoder(tmp_path):
+    return save_autoencoder(VelocityAutoencoder(VelocityAEConfig.table3((16, 16))), tmp_path / "ae.pt")
+
+
+def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
+    cfg = {"name": "Scoop2D", "obs_grid": [16, 16], "distribution": {"resolutions": [64]},
+           "residual": {"base": "scripted", "scale": 0.3}}
+    env = make_env(cfg, 2, 0, encoder)
+    assert uses_residual(env) and isinstance(env.transform[-1], ResidualAction)
+    assert env.transform[-1].scale == 0.3
+    assert not uses_residual(make_env({**cfg, "residual": None}, 2, 0, encoder))
+    with pytest.raises(ValueError, match="scripted baseline needs an env without env.residual"):
+        make_scripted_policy(env)
+    with pytest.raises(ValueError, match="use train.prefill.policy=random"):
+        make_behaviour_policy({"policy": "scripted", "iterations": 1, "noise": 0.1}, env, constant(0.0), 300)
+    for bad, message in (({"base": "pid", "scale": 0.3}, "must be one of"), ({"base": "scripted"}, "needs a 'scale'"),
+                         ({"scale": 0.3, "gain": 2}, "unknown keys")):
+        with pytest.raises(ValueError, match=message):
+            make_env({**cfg, "residual": bad}, 2, 0, encoder)

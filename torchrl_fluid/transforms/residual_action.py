@@ -1,0 +1,90 @@
+"""Residual control: the agent's action corrects a base controller's action instead of replacing it.
+
+Residual policy learning (Silver et al. 2018, "Residual Policy Learning";
+Johannink et al. 2019, "Residual Reinforcement Learning for Robot Control")
+treats a hand-designed controller as part of the environment: the env applies
+
+    applied = clip(base(s) + scale * a, -1, 1)
+
+where ``a`` in [-1, 1] is what the agent outputs. A zero residual is the base
+controller, so learning starts from its performance (here the scripted
+scoop, which lifts about one ball per episode) rather than from random
+flailing, and the learner only has to find what to change. The replay buffer
+stores ``a`` (the agent's action), so SAC, the context encoder and HER work
+unchanged: the residual MDP is just another MDP.
+
+:class:`ResidualAction` is this as a TorchRL transform. Its inverse (run by
+:class:`~torchrl.envs.TransformedEnv` before each base-env step) calls the
+base controller on the step's input tensordict and adds the scaled action.
+The input is cloned first (:meth:`Transform.inv`), so the collected data keeps
+the agent's ``a``; the applied action is written to ``applied_key`` in the
+``"next"`` entry, so a rollout records what the spoon was told.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.transforms import Transform
+
+
+class ResidualAction(Transform):
+    """Adds ``scale`` times the agent's action to a base controller's action before the env steps.
+
+    Args:
+        base: a policy module writing ``action_key`` in [-1, 1] from the env's
+            observations (e.g. :class:`~torchrl_fluid.envs.ScriptedScoopPolicy`);
+            it may keep per-episode state (the scripted controller restarts
+            where ``step_count`` is 0).
+        scale: the residual's size in units of the action range's half-width,
+            > 0. 0.3 lets the agent move the base action by up to 30% of the
+            range each way.
+        action_key: the action entry (the env's action key).
+        applied_key: where the applied (clipped) action is recorded in
+            ``"next"``; None records nothing.
+    """
+
+    def __init__(self, base: TensorDictModuleBase, scale: float, action_key: str = "action",
+                 applied_key: str | None = "applied_action"):
+        super().__init__(in_keys_inv=[action_key], out_keys_inv=[action_key])
+        scale = float(scale)
+        if not scale > 0.0:
+            raise ValueError(f"the residual scale must be > 0 (a fraction of the action range's half-width); "
+                             f"got {scale!r}")
+        self.base = base
+        self.scale = scale
+        self.action_key = action_key
+        self.applied_key = applied_key
+        self._last_applied: torch.Tensor | None = None
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        residual = tensordict.get(self.action_key, None)
+        if residual is None:
+            raise KeyError(f"ResidualAction needs the agent's {self.action_key!r} in the step input; "
+                           f"it holds {list(tensordict.keys(True, True))}")
+        base_action = self.base(tensordict.clone(False)).get(self.action_key)
+        applied = (base_action.to(residual) + self.scale * residual).clamp(-1.0, 1.0)
+        self._last_applied = applied
+        tensordict.set(self.action_key, applied)
+        return tensordict
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.applied_key is not None and self._last_applied is not None:
+            next_tensordict.set(self.applied_key, self._last_applied)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if self.applied_key is not None:  # nothing applied yet: zeros, so every step carries the entry
+            spec = self.parent.full_action_spec[self.action_key]
+            tensordict_reset.set(self.applied_key, spec.zero())
+        self._last_applied = None
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec):
+        if self.applied_key is None:
+            return observation_spec
+        observation_spec[self.applied_key] = self.parent.full_action_spec[self.action_key].clone()
+        return observation_spec
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(base={type(self.base).__name__}, scale={self.scale})"
