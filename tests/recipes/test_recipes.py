@@ -79,7 +79,7 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
         assert all(torch.isfinite(torch.tensor(v)) for _, v in rows)
     # the default acts through the residual on the scripted controller, with random corrections first and no
     # demonstrator: every episode is the learner's
-    assert not scalars(run_dir, "train/demo_return")
+    assert not (run_dir / "csv" / "scalars" / "train" / "demo_return.csv").exists()
     assert [s for s, _ in scalars(run_dir, "eval/metric")] == [80, 160]  # eval_every=2
     offline = list((run_dir / "wandb").rglob("offline-run-*"))
     assert offline, "wandb wrote no offline run"

@@ -71,8 +71,14 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     assert not uses_residual(make_env({**cfg, "residual": None}, 2, 0, encoder))
     with pytest.raises(ValueError, match="scripted baseline needs an env without env.residual"):
         make_scripted_policy(env)
-    with pytest.raises(ValueError, match="use train.prefill.policy=random"):
-        make_behaviour_policy({"policy": "scripted", "iterations": 1, "noise": 0.1}, env, constant(0.0), 300)
+    # on the residual env the demonstrator is the zero residual (the scripted controller itself)
+    behaviour, _ = make_behaviour_policy({"policy": "scripted", "iterations": 1, "noise": 0.0}, env, constant(0.5),
+                                         300)
+    td = env.rollout(3, behaviour, break_when_any_done=False)
+    assert torch.equal(td["action"], torch.zeros_like(td["action"])) and bool(td["demonstration"].all())
+    plain = make_env({**cfg, "residual": None}, 2, 0, encoder)
+    shown = plain.rollout(3, make_scripted_policy(plain), break_when_any_done=False)
+    torch.testing.assert_close(td["next", "applied_action"], shown["action"])
     for bad, message in (({"base": "pid", "scale": 0.3}, "must be one of"), ({"base": "scripted"}, "needs a 'scale'"),
                          ({"scale": 0.3, "gain": 2}, "unknown keys")):
         with pytest.raises(ValueError, match=message):

@@ -8,7 +8,7 @@ from .context_encoder import (
     product_of_gaussians,
 )
 from .mlp import KeyedMLP, make_mlp
-from .prefill import PrefillPolicy, noisy_policy
+from .prefill import PrefillPolicy, ZeroAction, noisy_policy
 from .velocity_autoencoder import (
     VelocityAEConfig,
     VelocityAutoencoder,
@@ -18,6 +18,6 @@ from .velocity_autoencoder import (
 
 __all__ = [
     "AdaptivePolicy", "ContextEncoder", "GaussianProduct", "KeyedMLP", "kl_to_standard_normal",
-    "make_mlp", "natural_to_moments", "noisy_policy", "PrefillPolicy", "product_of_gaussians",
+    "make_mlp", "natural_to_moments", "noisy_policy", "PrefillPolicy", "product_of_gaussians", "ZeroAction",
     "VelocityAEConfig", "VelocityAutoencoder", "load_autoencoder", "save_autoencoder",
 ]

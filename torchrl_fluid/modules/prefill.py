@@ -23,6 +23,24 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.modules import AdditiveGaussianModule
 
 
+class ZeroAction(TensorDictModuleBase):
+    """Writes a zero action of ``action_spec``'s shape: on a residual env (:class:`~torchrl_fluid.transforms.ResidualAction`)
+    that is the base controller itself, so it is that env's demonstrator."""
+
+    out_keys = ["action"]
+
+    def __init__(self, action_spec, in_key: str = "step_count"):
+        super().__init__()
+        self.in_keys = [in_key]  # any entry with the env's batch shape
+        self.action_spec = action_spec
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        zero = self.action_spec.zero()
+        shape = (*tensordict.batch_size, *zero.shape[len(tensordict.batch_size):])
+        tensordict.set("action", zero.expand(shape).clone().to(tensordict.device or zero.device))
+        return tensordict
+
+
 def noisy_policy(policy: TensorDictModuleBase, action_spec, sigma: float) -> TensorDictModuleBase:
     """``policy`` followed by constant Gaussian action noise of std ``sigma``, kept inside ``action_spec``.
 

@@ -18,7 +18,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
 from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
 from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
-from ..modules.prefill import PrefillPolicy, noisy_policy
+from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
 from ..objectives import make_meta_sac
 from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
@@ -247,7 +247,8 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
     action noise, a :class:`~torchrl_fluid.modules.prefill.PrefillPolicy`
     that the training loop switches to ``policy`` with ``finish()`` once
     ``prefill_frames`` are collected; the demonstrator goes on acting in
-    ``prefill.demo_scenes`` of the batch's scenes). ``prefill_frames`` is what is left of
+    ``prefill.demo_scenes`` of the batch's scenes; on a residual env, ``env.residual``, the
+    scripted controller is the zero residual). ``prefill_frames`` is what is left of
     the prefill (0 on a resumed run past it). ``bc_weight`` is the agent's
     behaviour-cloning weight: it needs demonstrations to imitate.
 
@@ -269,11 +270,9 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
             raise ValueError("train.prefill.demo_scenes needs a demonstrator: use train.prefill.policy=scripted "
                              "or train.prefill.demo_scenes=0")
         return policy, int(prefill_frames)
-    if uses_residual(env):
-        raise ValueError("train.prefill.policy=scripted demonstrates absolute actions, and env.residual already "
-                         "adds the scripted controller: use train.prefill.policy=random (random residuals around "
-                         "it) or env.residual=null")
-    demonstrator = noisy_policy(make_scripted_policy(env), env.action_spec, float(cfg.get("noise", 0.0)))
+    # on a residual env the scripted controller is the zero action (the transform adds it)
+    shown = ZeroAction(env.action_spec) if uses_residual(env) else make_scripted_policy(env)
+    demonstrator = noisy_policy(shown, env.action_spec, float(cfg.get("noise", 0.0)))
     rows = int(cfg.get("demo_scenes", 0))
     if not 0 <= rows <= env.batch_size[0]:
         raise ValueError(f"train.prefill.demo_scenes must be in [0, env_batch_size={env.batch_size[0]}]; got {rows}")
