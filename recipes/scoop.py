@@ -197,8 +197,9 @@ def train(cfg: DictConfig) -> dict:
         logger.log_video_file("eval/video", video, step=frames)
         summary["video"] = str(video)
     if cfg.video.enabled and ev.get("scripted", True):
-        scripted_video, _ = record_episode(baseline_env, make_scripted_policy(baseline_env), run_dir / "videos" / "scripted.mp4",
-                                           size=int(cfg.video.size), fps=int(cfg.video.fps))
+        scripted_video, _ = record_episode(baseline_env, make_scripted_policy(baseline_env),
+                                           run_dir / "videos" / "scripted.mp4", size=int(cfg.video.size),
+                                           fps=int(cfg.video.fps))
         summary["scripted_video"] = str(scripted_video)
     png = plot_curves(logger, CURVES, run_dir / "curves.png", title=f"{cfg.exp_name} / {cfg.variant}")
     summary["curves"] = str(png) if png else None

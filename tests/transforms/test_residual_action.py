@@ -3,6 +3,7 @@ import pytest
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import check_env_specs
 
 import torchrl_fluid
 from torchrl_fluid.envs import ScriptedScoopPolicy
@@ -44,6 +45,13 @@ def test_applied_action_is_the_clipped_sum_and_changes_the_motion():
     torch.testing.assert_close(first, (scripted["action"][:, 0] + 0.5).clamp(-1, 1))
     assert shifted["next", "applied_action"].abs().max() <= 1.0
     assert not torch.allclose(shifted["next", "spoon"], scripted["next", "spoon"])
+
+
+def test_specs_hold_the_applied_action():
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=0, **SMALL)
+    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
+    check_env_specs(env)
+    assert env.observation_spec["applied_action"] == env.action_spec
 
 
 def test_bad_scale_and_missing_action_are_named():

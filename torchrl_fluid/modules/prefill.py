@@ -24,8 +24,11 @@ from torchrl.modules import AdditiveGaussianModule
 
 
 class ZeroAction(TensorDictModuleBase):
-    """Writes a zero action of ``action_spec``'s shape: on a residual env (:class:`~torchrl_fluid.transforms.ResidualAction`)
-    that is the base controller itself, so it is that env's demonstrator."""
+    """Writes a zero action of ``action_spec``'s shape.
+
+    On a residual env (:class:`~torchrl_fluid.transforms.ResidualAction`) the
+    zero action is the base controller itself, so this is that env's demonstrator.
+    """
 
     out_keys = ["action"]
 
