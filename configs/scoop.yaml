@@ -29,12 +29,12 @@ train:
   env_batch_size: 8        # scenes simulated together; one episode each per iteration
   total_frames: 240000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
   prefill:                 # the first iterations' behaviour policy, which fills the buffer
-    policy: random         # random: uniform actions (the paper; with env.residual, random corrections of the
-                           # scripted controller); scripted: the scripted controller + noise (demonstrations,
-                           # needs env.residual=null)
+    policy: scripted       # scripted: the scripted controller + noise (demonstrations; with env.residual, the
+                           # zero correction + noise); random: uniform actions (the paper)
     iterations: 4
-    noise: 0.2             # scripted: std of the Gaussian action noise (actions span [-1, 1])
-    demo_scenes: 0         # scripted: scenes per batch the demonstrator keeps acting in afterwards
+    noise: 0.5             # scripted: std of the Gaussian noise on the agent's action (span [-1, 1]; with
+                           # env.residual, 0.5 x scale 0.3 = 0.15 on the applied action)
+    demo_scenes: 2         # scripted: scenes per batch the demonstrator keeps acting in afterwards
   updates_per_iteration: 300
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples

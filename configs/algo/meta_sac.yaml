@@ -14,5 +14,6 @@ agent:
   lr: 3.0e-4
   encoder_lr: 3.0e-4
   alpha_init: 0.1          # CPU default (SAC's usual 1.0 keeps a 2-hour run near-uniform for ~30 iterations)
-  bc_weight: 0.0           # > 0: cloning of demonstrations beside the SAC actor loss (needs train.prefill.policy=scripted)
+  bc_weight: 5.0           # CPU default: cloning of the demonstrations beside the SAC actor loss (0: the paper);
+                           # with env.residual it pulls the correction toward zero (the scripted controller)
   bc_filter: false         # true: only where Q(s, a_demo) > Q(s, pi(s)) (Nair et al. 2018's Q-filter)

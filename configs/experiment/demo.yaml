@@ -22,6 +22,7 @@ train:
   total_frames: 2400
   prefill:
     iterations: 1
+    demo_scenes: 1
   updates_per_iteration: 100
   eval_every: 0
 evaluation:

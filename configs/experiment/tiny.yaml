@@ -24,6 +24,7 @@ train:
   total_frames: 160
   prefill:
     iterations: 1
+    demo_scenes: 1
   updates_per_iteration: 3
   num_trajectories: 4
   steps_per_trajectory: 2

@@ -72,14 +72,17 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     run_dir, summary = full_run
     assert summary["iterations"] == 4 and summary["frames"] == 160  # 4 scenes x 10 steps per iteration
     # logs: every iteration's losses and returns in the CSV, wandb's offline run folder beside it
-    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_kl", "train/alpha", "train/episode_return",
-                 "train/metric"):
+    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_kl", "train/loss_bc", "train/alpha"):
         rows = scalars(run_dir, name)
         assert [s for s, _ in rows] == [40, 80, 120, 160], name
         assert all(torch.isfinite(torch.tensor(v)) for _, v in rows)
-    # the default acts through the residual on the scripted controller, with random corrections first and no
-    # demonstrator: every episode is the learner's
-    assert not (run_dir / "csv" / "scalars" / "train" / "demo_return.csv").exists()
+    # the default acts through the residual on the scripted controller, and demonstrates the zero residual: the
+    # first iteration is all demonstrations (tiny: prefill 1 iteration, then 1 of 4 scenes demonstrated); the
+    # learner's own episodes are logged from the second on, apart from the demonstrator's
+    assert [s for s, _ in scalars(run_dir, "train/demo_return")] == [40, 80, 120, 160]
+    assert [s for s, _ in scalars(run_dir, "train/episode_return")] == [80, 120, 160]
+    demos = dict(scalars(run_dir, "train/bc_demos"))
+    assert demos[40] == 1.0 and all(0.0 < demos[s] < 1.0 for s in (80, 120, 160))
     assert [s for s, _ in scalars(run_dir, "eval/metric")] == [80, 160]  # eval_every=2
     offline = list((run_dir / "wandb").rglob("offline-run-*"))
     assert offline, "wandb wrote no offline run"
@@ -119,7 +122,7 @@ def test_resumed_run_continues_with_the_same_losses(work, encoder, full_run):
 
 
 def test_targeted_scoop_recipe_with_her_from_demonstrations(work, encoder):
-    """The demonstration path: no residual, the scripted controller first, then in 1 of the 4 scenes."""
+    """Demonstrations without the residual: the scripted controller's own actions, cloned."""
     run_dir = work / "targeted"
     summary = run_recipe("targeted_scoop", run_dir, *TINY, f"encoder.path={encoder}", "logger=csv",
                          "train.total_frames=120", "video.size=64", "evaluation.scripted=false", "env.residual=null",
