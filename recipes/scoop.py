@@ -79,9 +79,6 @@ def train(cfg: DictConfig) -> dict:
     policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
     eval_policy = agent.policy(online=True)
     eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
-    # the scripted baseline acts in absolute actions, so on an env without env.residual
-    baseline_env = (make_env({**eval_env_config(cfg), "residual": None}, int(cfg.evaluation.batch_size), cfg.seed,
-                             encoder_path, task_repr) if cfg.env.get("residual") else eval_env)
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
     iteration, frames = 0, 0
@@ -173,6 +170,11 @@ def train(cfg: DictConfig) -> dict:
     # ---- final evaluation: the protocol for the agent and the scripted baseline, transfer settings
     ev = cfg.evaluation
     results = [run_protocol(int(ev.num_simulators), int(ev.trials), cfg.variant, eval_policy)]
+    # the scripted baseline acts in absolute actions, so on an env without env.residual
+    baseline_env = eval_env
+    if ev.get("scripted", True) and cfg.env.get("residual"):
+        baseline_env = make_env({**eval_env_config(cfg), "residual": None}, int(ev.batch_size), cfg.seed,
+                                encoder_path, task_repr)
     if ev.get("scripted", True):  # a sweep evaluates the scripted baseline in one of its runs only
         results.append(run_protocol(int(ev.num_simulators), int(ev.trials), "scripted",
                                     make_scripted_policy(baseline_env), baseline_env))

@@ -52,6 +52,7 @@ def test_specs_hold_the_applied_action():
     env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
     check_env_specs(env)
     assert env.observation_spec["applied_action"] == env.action_spec
+    assert uses_residual(env) and not uses_residual(base)  # a lone transform, not only a Compose
 
 
 def test_bad_scale_and_missing_action_are_named():

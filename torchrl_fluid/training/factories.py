@@ -117,7 +117,8 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
 def uses_residual(env) -> bool:
     """Whether ``env`` (a :func:`make_env` env) acts through a :class:`ResidualAction`."""
     transform = getattr(env, "transform", None)
-    return any(isinstance(t, ResidualAction) for t in (transform if transform is not None else ()))
+    transforms = transform if isinstance(transform, Compose) else [transform]
+    return any(isinstance(t, ResidualAction) for t in transforms)
 
 
 def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True):

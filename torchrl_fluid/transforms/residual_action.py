@@ -22,7 +22,6 @@ the agent's ``a``; the applied action is written to ``applied_key`` in the
 """
 from __future__ import annotations
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.transforms import Transform
@@ -55,7 +54,6 @@ class ResidualAction(Transform):
         self.scale = scale
         self.action_key = action_key
         self.applied_key = applied_key
-        self._last_applied: torch.Tensor | None = None
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         residual = tensordict.get(self.action_key, None)
@@ -63,21 +61,19 @@ class ResidualAction(Transform):
             raise KeyError(f"ResidualAction needs the agent's {self.action_key!r} in the step input; "
                            f"it holds {list(tensordict.keys(True, True))}")
         base_action = self.base(tensordict.clone(False)).get(self.action_key)
-        applied = (base_action.to(residual) + self.scale * residual).clamp(-1.0, 1.0)
-        self._last_applied = applied
-        tensordict.set(self.action_key, applied)
+        tensordict.set(self.action_key, (base_action.to(residual) + self.scale * residual).clamp(-1.0, 1.0))
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        if self.applied_key is not None and self._last_applied is not None:
-            next_tensordict.set(self.applied_key, self._last_applied)
+        # ``tensordict`` is the step input after the inverse pass: its action is the applied one
+        if self.applied_key is not None:
+            next_tensordict.set(self.applied_key, tensordict.get(self.action_key))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if self.applied_key is not None:  # nothing applied yet: zeros, so every step carries the entry
             spec = self.parent.full_action_spec[self.action_key]
             tensordict_reset.set(self.applied_key, spec.zero())
-        self._last_applied = None
         return tensordict_reset
 
     def transform_observation_spec(self, observation_spec):
