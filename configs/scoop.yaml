@@ -15,6 +15,7 @@ env:
   residual:                # CPU default: the agent corrects the scripted controller (residual RL; null: the paper)
     base: scripted
     scale: 0.3             # the correction's size, as a fraction of the action range's half-width
+    observe_base: true     # the agent also reads the scripted action (its phase is otherwise hidden)
 
 exp_name: scoop
 variant: meta_sac           # which method (experiment presets set it: sac_random, sac_fixed, no_her, ...)
@@ -39,7 +40,9 @@ train:
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples
   eval_every: 10           # iterations between short evaluations (0: only at the end)
-  eval_simulators: 4
+  eval_simulators: 8       # validation simulators x 1 trial per check
+  eval_seed: 2024          # the checks' simulators (must differ from evaluation.seed: no test-set selection)
+  keep_best: true          # the final protocol evaluates the best-checked controller (best.pt), not the last
   checkpoint_every: 1      # iterations between checkpoints
   max_wall_hours: 2.0      # stop (checkpointed, resumable) after this long
 

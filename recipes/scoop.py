@@ -81,8 +81,9 @@ def train(cfg: DictConfig) -> dict:
     eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
-    iteration, frames = 0, 0
+    iteration, frames, best = 0, 0, None  # best: (check metric, iteration) of the kept controller
     if ckpt:
+        best = tuple(ckpt["best"]) if ckpt.get("best") else None
         agent.load_state_dict(ckpt["agent"])
         agent.optimizer.load_state_dict(ckpt["optimizer"])
         buffer.load_state_dict(ckpt["buffer"])
@@ -104,10 +105,18 @@ def train(cfg: DictConfig) -> dict:
     collector.set_seed(iteration_seed(cfg.seed, iteration))
 
 
-    def run_protocol(num_simulators, trials, label, pol, env_=eval_env):
+    def run_protocol(num_simulators, trials, label, pol, env_=eval_env, seed=int(cfg.evaluation.seed)):
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            return evaluate(env_, pol, num_simulators=num_simulators, trials=trials,
-                            seed=int(cfg.evaluation.seed), label=label)
+            return evaluate(env_, pol, num_simulators=num_simulators, trials=trials, seed=seed, label=label)
+
+    # the checks draw validation simulators (train.eval_seed), never the final protocol's, so keeping the
+    # best-checked controller (train.keep_best) selects a model without looking at the test simulators
+    check_seed = int(cfg.train.get("eval_seed", 2024))
+    if check_seed == int(cfg.evaluation.seed):
+        raise ValueError(f"train.eval_seed ({check_seed}) must differ from evaluation.seed: the checks would "
+                         f"select the controller on the final protocol's own simulators")
+    keep_best = bool(cfg.train.get("keep_best", False))
+    best_path = run_dir / "best.pt"
 
     # ---- the loop
     start, deadline = time.time(), time.time() + 3600.0 * float(cfg.train.max_wall_hours)
@@ -144,8 +153,13 @@ def train(cfg: DictConfig) -> dict:
             metrics[f"train/{key}"] = float(np.mean([m[key] for m in losses]))
         metrics["train/alpha"] = float(agent.loss_module.sac_loss.log_alpha.detach().exp())
         if cfg.train.eval_every and iteration % int(cfg.train.eval_every) == 0:
-            res = run_protocol(int(cfg.train.eval_simulators), 1, cfg.variant, eval_policy)
+            res = run_protocol(int(cfg.train.eval_simulators), 1, cfg.variant, eval_policy, seed=check_seed)
             metrics["eval/metric"] = res.mean
+            if keep_best and (best is None or res.mean > best[0]):  # ties keep the earlier controller
+                best = (float(res.mean), iteration)
+                save_checkpoint({"agent": agent.state_dict(), "iteration": iteration, "frames": frames,
+                                 "metric": res.mean, "config": OmegaConf.to_container(cfg, resolve=True),
+                                 "encoder_path": str(encoder_path)}, best_path)  # load_trained reads it
         logger.log_scalars(metrics, step=frames)
         bar.update(batch.numel())
         bar.set_postfix(ret=f"{metrics.get('train/episode_return', float('nan')):.2f}",
@@ -158,7 +172,7 @@ def train(cfg: DictConfig) -> dict:
                 "iteration": iteration, "frames": frames, "agent": agent.state_dict(),
                 "optimizer": agent.optimizer.state_dict(), "buffer": buffer.state_dict(), "rng": rng_state(),
                 "logger_run_id": logger.run_id, "config": OmegaConf.to_container(cfg, resolve=True),
-                "encoder_path": str(encoder_path),
+                "encoder_path": str(encoder_path), "best": best,
             }, ckpt_path)
         if done:
             break
@@ -166,6 +180,15 @@ def train(cfg: DictConfig) -> dict:
     bar.close()
     collector.shutdown()
     train_hours = (time.time() - start) / 3600.0
+
+    # ---- the controller to evaluate: the last one, or the best-checked one (train.keep_best)
+    selected = iteration
+    if keep_best and best is not None and best_path.is_file():
+        kept = load_checkpoint(best_path)
+        agent.load_state_dict(kept["agent"])
+        selected = int(kept["iteration"])
+        print(f"evaluating the controller of iteration {selected} (check {kept['metric']:.3f} on "
+              f"{int(cfg.train.eval_simulators)} validation simulators), not the last ({iteration})")
 
     # ---- final evaluation: the protocol for the agent and the scripted baseline, transfer settings
     ev = cfg.evaluation
@@ -186,7 +209,8 @@ def train(cfg: DictConfig) -> dict:
         results.append(run_protocol(int(ev.num_simulators), int(ev.trials), f"{cfg.variant} [{tag}]", eval_policy, tenv))
     table = comparison_table(results)
     (run_dir / "results.md").write_text(table + "\n\n" + results[0].table() + "\n")
-    summary = {"run_dir": str(run_dir), "iterations": iteration, "frames": frames,
+    summary = {"run_dir": str(run_dir), "iterations": iteration, "selected_iteration": selected,
+               "best_check": best[0] if best else None, "frames": frames,
                "train_hours": round(train_hours, 3), "results": [r.summary() for r in results]}
     (run_dir / "results.json").write_text(json.dumps(summary, indent=2))
     logger.log_scalars({f"final/{r.label}": r.mean for r in results}, step=frames)

@@ -91,7 +91,20 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
 
     ckpt = load_checkpoint(run_dir / "checkpoint.pt")
     assert ckpt["iteration"] == 4 and ckpt["frames"] == 160
-    assert ckpt["config"]["env"]["residual"] == {"base": "scripted", "scale": 0.3}
+    assert ckpt["config"]["env"]["residual"] == {"base": "scripted", "scale": 0.3, "observe_base": True}
+    # keep_best: the final protocol evaluates the best-checked controller, checked on validation simulators
+    best = load_checkpoint(run_dir / "best.pt")
+    checks = dict(scalars(run_dir, "eval/metric"))
+    assert best["iteration"] in (2, 4) and best["frames"] == 40 * best["iteration"]
+    assert best["metric"] == pytest.approx(checks[best["frames"]]) == pytest.approx(max(checks.values()))
+    assert tuple(ckpt["best"]) == (best["metric"], best["iteration"])
+    from torchrl_fluid.training import load_trained
+
+    _, kept, _ = load_trained(run_dir / "best.pt", 4)  # best.pt is a checkpoint evaluate.py and render.py can load
+    assert all(torch.equal(v, best["agent"][k]) for k, v in kept.state_dict().items())
+    assert summary["selected_iteration"] == best["iteration"] and summary["best_check"] == best["metric"]
+    if best["iteration"] == 2:
+        assert checks[160] <= checks[80]  # a later check replaces the kept controller only when it is better
     assert {"agent", "optimizer", "buffer", "rng", "logger_run_id", "config"} <= set(ckpt)
     assert any(k.endswith("log_alpha") for k in ckpt["agent"])
     assert ckpt["buffer"]["num_inserted"] == 16  # 4 iterations x 4 trajectories

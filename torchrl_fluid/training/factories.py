@@ -21,6 +21,7 @@ from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
 from ..objectives import make_meta_sac
+from ..objectives.agent import DEFAULT_OBS_KEYS
 from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
 from ..transforms.task_reorder import DEFAULT_BALL_KEYS
 
@@ -32,6 +33,7 @@ REORDER_KEYS = (*DEFAULT_BALL_KEYS, ("sim_params", "ball_radius"), ("sim_params"
 COLLECTORS = ("single", "multi", "ray")
 PREFILL_POLICIES = ("random", "scripted")
 RESIDUAL_BASES = ("scripted",)
+BASE_ACTION_KEY = "base_action"  # the observation of env.residual.observe_base
 
 
 def _plain(cfg) -> dict:
@@ -103,15 +105,17 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
     if not residual_cfg:
         return None
     cfg = dict(residual_cfg)
-    unknown = set(cfg) - {"base", "scale"}
+    unknown = set(cfg) - {"base", "scale", "observe_base"}
     if unknown:
-        raise ValueError(f"env.residual takes 'base' and 'scale'; got unknown keys {sorted(unknown)}")
+        raise ValueError(f"env.residual takes 'base', 'scale' and 'observe_base'; got unknown keys {sorted(unknown)}")
     kind = cfg.get("base", "scripted")
     if kind not in RESIDUAL_BASES:
         raise ValueError(f"env.residual.base must be one of {RESIDUAL_BASES}; got {kind!r}")
     if "scale" not in cfg:
         raise ValueError("env.residual needs a 'scale' (> 0, a fraction of the action range's half-width)")
-    return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]))
+    # observe_base: the base's action is an observation the agent reads (absent in configs older than it: off)
+    base_key = BASE_ACTION_KEY if bool(cfg.get("observe_base", False)) else None
+    return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]), base_key=base_key)
 
 
 def uses_residual(env) -> bool:
@@ -187,6 +191,8 @@ def make_agent(algo_cfg: Mapping, env):
     cfg = _plain(algo_cfg)
     agent_cfg = dict(cfg.get("agent", {}))
     agent_cfg["use_context"] = bool(cfg.get("use_context", True))
+    if "obs_keys" not in agent_cfg and BASE_ACTION_KEY in env.observation_spec.keys():
+        agent_cfg["obs_keys"] = (*DEFAULT_OBS_KEYS, BASE_ACTION_KEY)  # env.residual.observe_base
     return make_meta_sac(agent_cfg, env.observation_spec, env.action_spec)
 
 

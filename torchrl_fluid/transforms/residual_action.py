@@ -19,9 +19,20 @@ base controller on the step's input tensordict and adds the scaled action.
 The input is cloned first (:meth:`Transform.inv`), so the collected data keeps
 the agent's ``a``; the applied action is written to ``applied_key`` in the
 ``"next"`` entry, so a rollout records what the spoon was told.
+
+The base controller's action for each state is also an observation
+(``base_key``, on by default). The scripted controller is a state machine
+(approach, dip, slide, lift, hold) whose phase is not in the env's
+observations, so without it the residual MDP is partially observed: the same
+spoon and balls call for different corrections in different phases, and the
+critic cannot tell them apart. With it the policy and the critic see what the
+base is about to do, as in Silver et al.'s f(s, pi_0(s)). The base is called
+once per state, when the state is observed (reset and step), and the inverse
+reuses that action, so a stateful base steps exactly as it would alone.
 """
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.transforms import Transform
@@ -41,10 +52,17 @@ class ResidualAction(Transform):
         action_key: the action entry (the env's action key).
         applied_key: where the applied (clipped) action is recorded in
             ``"next"``; None records nothing.
+        base_key: the observation entry holding the base controller's action
+            for the current state; None computes it in the inverse pass only
+            (the agent then does not see it).
+
+    A partial reset (``"_reset"`` with some scenes false) keeps the stored
+    base action of the scenes that go on, but the base is called on the whole
+    batch, so a stateful base sees those scenes' state one extra time.
     """
 
     def __init__(self, base: TensorDictModuleBase, scale: float, action_key: str = "action",
-                 applied_key: str | None = "applied_action"):
+                 applied_key: str | None = "applied_action", base_key: str | None = "base_action"):
         super().__init__(in_keys_inv=[action_key], out_keys_inv=[action_key])
         scale = float(scale)
         if not scale > 0.0:
@@ -54,13 +72,19 @@ class ResidualAction(Transform):
         self.scale = scale
         self.action_key = action_key
         self.applied_key = applied_key
+        self.base_key = base_key
+
+    def _base_action(self, observation: TensorDictBase):
+        return self.base(observation.clone(False)).get(self.action_key)
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         residual = tensordict.get(self.action_key, None)
         if residual is None:
             raise KeyError(f"ResidualAction needs the agent's {self.action_key!r} in the step input; "
                            f"it holds {list(tensordict.keys(True, True))}")
-        base_action = self.base(tensordict.clone(False)).get(self.action_key)
+        base_action = tensordict.get(self.base_key, None) if self.base_key is not None else None
+        if base_action is None:  # a step input the env did not produce (e.g. a hand-built tensordict)
+            base_action = self._base_action(tensordict)
         tensordict.set(self.action_key, (base_action.to(residual) + self.scale * residual).clamp(-1.0, 1.0))
         return tensordict
 
@@ -68,18 +92,28 @@ class ResidualAction(Transform):
         # ``tensordict`` is the step input after the inverse pass: its action is the applied one
         if self.applied_key is not None:
             next_tensordict.set(self.applied_key, tensordict.get(self.action_key))
+        if self.base_key is not None:
+            next_tensordict.set(self.base_key, self._base_action(next_tensordict))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if self.applied_key is not None:  # nothing applied yet: zeros, so every step carries the entry
             spec = self.parent.full_action_spec[self.action_key]
             tensordict_reset.set(self.applied_key, spec.zero())
+        if self.base_key is not None:
+            base_action = self._base_action(tensordict_reset)
+            reset = tensordict.get("_reset", None) if tensordict is not None else None
+            previous = tensordict.get(self.base_key, None) if tensordict is not None else None
+            if reset is not None and previous is not None:  # scenes that go on keep their stored action
+                keep = ~reset.reshape(base_action.shape[:-1] + (1,)).bool()
+                base_action = torch.where(keep, previous.to(base_action), base_action)
+            tensordict_reset.set(self.base_key, base_action)
         return tensordict_reset
 
     def transform_observation_spec(self, observation_spec):
-        if self.applied_key is None:
-            return observation_spec
-        observation_spec[self.applied_key] = self.parent.full_action_spec[self.action_key].clone()
+        for key in (self.applied_key, self.base_key):
+            if key is not None:
+                observation_spec[key] = self.parent.full_action_spec[self.action_key].clone()
         return observation_spec
 
     def __repr__(self) -> str:
