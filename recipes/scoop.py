@@ -7,7 +7,8 @@
 
 Reads top to bottom: runtime and seeds, logger, velocity encoder, env, agent,
 replay buffer, collector, (resume), the loop (collect whole episodes, extend the
-buffer, update, log, evaluate, checkpoint), then the final evaluation protocol
+buffer, update, log, check on validation simulators (keeping the best), checkpoint), then
+the final evaluation protocol on unseen test simulators
 beside the scripted baseline, a video and the training curves. Everything it
 composes lives in :mod:`torchrl_fluid`; copy this file to change the loop.
 ``recipes/targeted_scoop.py`` runs the same loop on targeted scooping.
@@ -54,6 +55,10 @@ def eval_env_config(cfg: DictConfig) -> dict:
 
 def train(cfg: DictConfig) -> dict:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    check_seed = int(cfg.train.get("eval_seed", 2024))  # the checks' validation simulators
+    if check_seed == int(cfg.evaluation.seed):
+        raise ValueError(f"train.eval_seed ({check_seed}) must differ from evaluation.seed: the checks would "
+                         f"select the controller on the final protocol's own simulators")
     # ---- runtime and seeds
     if cfg.torch_threads:
         torch.set_num_threads(int(cfg.torch_threads))
@@ -111,10 +116,6 @@ def train(cfg: DictConfig) -> dict:
 
     # the checks draw validation simulators (train.eval_seed), never the final protocol's, so keeping the
     # best-checked controller (train.keep_best) selects a model without looking at the test simulators
-    check_seed = int(cfg.train.get("eval_seed", 2024))
-    if check_seed == int(cfg.evaluation.seed):
-        raise ValueError(f"train.eval_seed ({check_seed}) must differ from evaluation.seed: the checks would "
-                         f"select the controller on the final protocol's own simulators")
     keep_best = bool(cfg.train.get("keep_best", False))
     best_path = run_dir / "best.pt"
 

@@ -178,3 +178,7 @@ def test_bad_config_is_a_clear_error(work):
     cmd = [sys.executable, str(ROOT / "recipes" / "scoop.py"), f"hydra.run.dir={work / 'bad'}", "algo=ppo"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=work)
     assert proc.returncode != 0 and "algo" in proc.stderr and "meta_sac" in proc.stderr
+    cmd = [sys.executable, str(ROOT / "recipes" / "scoop.py"), f"hydra.run.dir={work / 'bad'}",
+           "train.eval_seed=12345", "evaluation.seed=12345"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=work)
+    assert proc.returncode != 0 and "train.eval_seed (12345) must differ from evaluation.seed" in proc.stderr

@@ -55,6 +55,43 @@ def test_specs_hold_the_applied_action():
     assert uses_residual(env) and not uses_residual(base)  # a lone transform, not only a Compose
 
 
+class Counting(ScriptedScoopPolicy):
+    """The scripted controller, counting its calls."""
+
+    calls = 0
+
+    def forward(self, tensordict):
+        self.calls += 1
+        return super().forward(tensordict)
+
+
+def test_the_base_action_is_observed_once_per_state_and_drives_the_step():
+    plain = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    scripted = plain.rollout(STEPS, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    counting = Counting.from_env(base)
+    env = TransformedEnv(base, ResidualAction(counting, scale=0.3))
+    td = env.rollout(STEPS, constant(0.0), break_when_any_done=False)
+    # what the agent sees at each state is what the scripted controller does there
+    torch.testing.assert_close(td["base_action"], scripted["action"])
+    torch.testing.assert_close(td["base_action"], td["next", "applied_action"])
+    assert counting.calls == STEPS + 1  # the reset state and each next state, once: the inverse reuses it
+    assert env.observation_spec["base_action"] == env.action_spec
+    # a partial reset recomputes the reset scenes' base action and keeps the others'
+    last = td[:, -1]["next"].clone()
+    last["base_action"][1] = 0.123  # a marker: scene 1 goes on, so its stored action must survive
+    out = env.reset(last.set("_reset", torch.tensor([[True], [False]])))
+    assert torch.all(out["base_action"][1] == 0.123)
+    assert int(out["step_count"][0]) == 0 and int(out["step_count"][1]) == STEPS
+    # off: nothing observed, the base is called in the inverse pass on each step's state
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+    counting = Counting.from_env(base)
+    env = TransformedEnv(base, ResidualAction(counting, scale=0.3, base_key=None))
+    td = env.rollout(STEPS, constant(0.0), break_when_any_done=False)
+    assert "base_action" not in td.keys() and counting.calls == STEPS
+    torch.testing.assert_close(td["next", "applied_action"], scripted["action"])
+
+
 def test_bad_scale_and_missing_action_are_named():
     base = torchrl_fluid.make_env("Scoop2D", batch_size=1, seed=0, **SMALL)
     for scale in (0.0, -0.2, float("nan")):
@@ -88,6 +125,14 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     plain = make_env({**cfg, "residual": None}, 2, 0, encoder)
     shown = plain.rollout(3, make_scripted_policy(plain), break_when_any_done=False)
     torch.testing.assert_close(td["next", "applied_action"], shown["action"])
+    assert env.transform[-1].base_key is None and "base_action" not in env.observation_spec.keys()
+    from torchrl_fluid.training import make_agent
+
+    seen = make_env({**cfg, "residual": {**cfg["residual"], "observe_base": True}}, 2, 0, encoder)
+    assert seen.transform[-1].base_key == "base_action"
+    agent = make_agent({"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, seen)
+    assert "base_action" in agent.actor.in_keys and "base_action" not in make_agent(
+        {"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, env).actor.in_keys
     for bad, message in (({"base": "pid", "scale": 0.3}, "must be one of"), ({"base": "scripted"}, "needs a 'scale'"),
                          ({"scale": 0.3, "gain": 2}, "unknown keys")):
         with pytest.raises(ValueError, match=message):
