@@ -199,6 +199,24 @@ def test_bc_term_is_off_without_weight_or_demonstrations():
                       HiddenGainEnv(batch_size=2, horizon=3).action_spec)
 
 
+def test_q_min_is_the_smaller_critic_with_its_parameters_detached():
+    agent, buf = _bc_agent_and_batch()
+    loss = agent.loss_module
+    params = loss.sac_loss.qvalue_network_params
+    last = [k for k in params.keys(True, True) if k[-1] == "bias"][-1]  # the output layer's bias
+    weight = last[:-1] + ("weight",)
+    with torch.no_grad():  # two constant critics: Q1 = 2.5 and Q2 = -1.5 everywhere
+        params.get(weight).zero_()
+        params.get(last).copy_(torch.tensor([[2.5], [-1.5]]))
+    td = buf.sample(16, 4)["transitions"].reshape(-1)
+    td.set("z", torch.zeros(td.shape[0], agent.config.latent_dim))
+    action = torch.rand(td.shape[0], 1, requires_grad=True) * 2 - 1
+    q = loss.q_min(td, action)
+    assert q.shape == (td.shape[0],) and torch.allclose(q, torch.full_like(q, -1.5))
+    q.sum().backward()  # the graph reaches the action but not the critics
+    assert all(p.grad is None for p in loss.sac_loss.qvalue_network_params.values(True, True))
+
+
 def test_bc_without_the_filter_imitates_every_demonstration(monkeypatch):
     agent, buf = _bc_agent_and_batch()
     loss = agent.loss_module

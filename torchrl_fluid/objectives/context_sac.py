@@ -95,8 +95,11 @@ class ContextSACLoss(LossModule):
         sac = self.sac_loss
         td_q = td.select(*sac.qvalue_network.in_keys, strict=False).clone(False)
         td_q.set(sac.tensor_keys.action, action)
-        td_q = sac._vmap_qnetworkN0(td_q, sac._cached_detached_qvalue_params)
-        return td_q.get(sac.tensor_keys.state_action_value).min(0)[0].squeeze(-1)
+        values = []
+        for params in sac.qvalue_network_params.detach().unbind(0):  # one parameter set per Q-network
+            with params.to_module(sac.qvalue_network):
+                values.append(sac.qvalue_network(td_q.clone(False)).get(sac.tensor_keys.state_action_value))
+        return torch.stack(values).min(0)[0].squeeze(-1)
 
     def bc_loss(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(weighted BC loss, demonstrated fraction, kept fraction) on flat transitions ``td``."""
