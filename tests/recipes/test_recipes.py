@@ -103,8 +103,8 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     _, kept, _ = load_trained(run_dir / "best.pt", 4)  # best.pt is a checkpoint evaluate.py and render.py can load
     assert all(torch.equal(v, best["agent"][k]) for k, v in kept.state_dict().items())
     assert summary["selected_iteration"] == best["iteration"] and summary["best_check"] == best["metric"]
-    if best["iteration"] == 2:
-        assert checks[160] <= checks[80]  # a later check replaces the kept controller only when it is better
+    first_best = min(f for f, v in checks.items() if v == max(checks.values()))
+    assert best["frames"] == first_best  # a later check replaces the kept controller only when it is better
     assert {"agent", "optimizer", "buffer", "rng", "logger_run_id", "config"} <= set(ckpt)
     assert any(k.endswith("log_alpha") for k in ckpt["agent"])
     assert ckpt["buffer"]["num_inserted"] == 16  # 4 iterations x 4 trajectories
