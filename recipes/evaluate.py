@@ -1,6 +1,6 @@
 """The paper's evaluation protocol (Tables 6 and 7) for trained checkpoints and the scripted baseline.
 
-    python recipes/evaluate.py 'checkpoints={meta-RL: runs/scoop/meta_sac/X/checkpoint.pt, SAC: runs/scoop/sac_random/Y/checkpoint.pt}'
+    python recipes/evaluate.py 'checkpoints={meta-RL: runs/scoop/meta_sac/X/best.pt, SAC: runs/scoop/sac_random/Y/best.pt}'
     python recipes/evaluate.py settings=[train] num_simulators=20 trials=3          # scripted baseline only
     python recipes/evaluate.py ... '+setting_overrides.res256={resolutions: [256]}' settings=[train,res256]
 
@@ -45,6 +45,9 @@ def main(cfg: DictConfig) -> None:
     for setting, dist in settings.items():
         rows = []
         for label, path in checkpoints.items():
+            kept = Path(path).parent / "best.pt"
+            if Path(path).name == "checkpoint.pt" and kept.is_file():  # a keep_best run reports best.pt's controller
+                print(f"note: {path} holds the run's last controller; its results.json reports the kept one, {kept}")
             env, agent, _ = load_trained(path, B, distribution=dist, seed=int(cfg.seed))
             policy = agent.policy(online=True)
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):

@@ -1,6 +1,6 @@
 """Render a trained controller on a high-resolution (512^2) or SPH simulator, after adapting z there.
 
-    python recipes/render.py checkpoint=runs/scoop/meta_sac/X/checkpoint.pt                 # 512^2 MPM
+    python recipes/render.py checkpoint=runs/scoop/meta_sac/X/best.pt                       # 512^2 MPM
     python recipes/render.py checkpoint=... solver=sph resolution=216 out=sph.mp4            # zero-shot SPH
 
 Train at low resolution, render at high: one simulator is drawn from the

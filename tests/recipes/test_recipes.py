@@ -161,6 +161,8 @@ def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_ru
                          "trials=1", "settings=[train]")
     labels = [r["label"] for r in summary["results"]]
     assert labels == ["tiny [train]", "scripted [train]"]
+    # the run kept a best-checked controller: evaluating its checkpoint.pt says that this is the last one
+    assert f"its results.json reports the kept one, {full_dir / 'best.pt'}" in summary["_stdout"]
     assert all(r["num_simulators"] == 2 and r["trials"] == 1 for r in summary["results"])
     assert (run_dir / "results.md").is_file() and (run_dir / "videos" / "tiny_train.mp4").stat().st_size > 1000
 
