@@ -41,13 +41,14 @@ def main(cfg: DictConfig) -> None:
         raise ValueError(f"unknown settings {unknown}; defined in setting_overrides: {sorted(overrides)}")
     settings = {s: overrides[s] for s in cfg.settings}
     B = int(cfg.batch_size)
+    for path in checkpoints.values():  # a keep_best run reports best.pt's controller, not checkpoint.pt's
+        kept = Path(path).parent / "best.pt"
+        if Path(path).name == "checkpoint.pt" and kept.is_file():
+            print(f"note: {path} holds the run's last controller; its results.json reports the kept one, {kept}")
     results, per_setting = [], {}
     for setting, dist in settings.items():
         rows = []
         for label, path in checkpoints.items():
-            kept = Path(path).parent / "best.pt"
-            if Path(path).name == "checkpoint.pt" and kept.is_file():  # a keep_best run reports best.pt's controller
-                print(f"note: {path} holds the run's last controller; its results.json reports the kept one, {kept}")
             env, agent, _ = load_trained(path, B, distribution=dist, seed=int(cfg.seed))
             policy = agent.policy(online=True)
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
