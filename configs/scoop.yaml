@@ -16,6 +16,9 @@ env:
     base: scripted
     scale: 0.3             # the correction's size, as a fraction of the action range's half-width
     observe_base: true     # the agent also reads the scripted action (its phase is otherwise hidden)
+algo:
+  agent:
+    zero_mean_init: true   # the actor's mean starts at 0: with env.residual the untrained controller is the scripted one
 
 exp_name: scoop
 variant: meta_sac           # which method (experiment presets set it: sac_random, sac_fixed, no_her, ...)
@@ -40,9 +43,10 @@ train:
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples
   eval_every: 10           # iterations between short evaluations (0: only at the end)
-  eval_simulators: 8       # validation simulators x 1 trial per check
+  eval_simulators: 16      # validation simulators x 1 trial per check
   eval_seed: 2024          # the checks' simulators (must differ from evaluation.seed: no test-set selection)
   keep_best: true          # the final protocol evaluates the best-checked controller (best.pt), not the last
+  check_start: true        # keep_best: also check the untrained controller (iteration 0), which a kept one must beat
   checkpoint_every: 1      # iterations between checkpoints
   max_wall_hours: 2.0      # stop (checkpointed, resumable) after this long
 

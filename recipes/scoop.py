@@ -119,6 +119,22 @@ def train(cfg: DictConfig) -> dict:
     keep_best = bool(cfg.train.get("keep_best", False))
     best_path = run_dir / "best.pt"
 
+    def check(iteration, frames, best):
+        """A short evaluation on the validation simulators; returns its mean and the (possibly new) best."""
+        res = run_protocol(int(cfg.train.eval_simulators), 1, cfg.variant, eval_policy, seed=check_seed)
+        if keep_best and (best is None or res.mean > best[0]):  # ties keep the earlier controller
+            best = (float(res.mean), iteration)
+            save_checkpoint({"agent": agent.state_dict(), "iteration": iteration, "frames": frames,
+                             "metric": res.mean, "config": OmegaConf.to_container(cfg, resolve=True),
+                             "encoder_path": str(encoder_path)}, best_path)  # load_trained reads it
+        return res.mean, best
+
+    # the untrained controller is checked too (train.check_start): with env.residual and
+    # algo.agent.zero_mean_init it is the base controller, so a kept controller has checked better than it
+    if keep_best and cfg.train.get("check_start", False) and iteration == 0:
+        start_metric, best = check(0, 0, best)
+        logger.log_scalars({"eval/metric": start_metric}, step=0)
+
     # ---- the loop
     start, deadline = time.time(), time.time() + 3600.0 * float(cfg.train.max_wall_hours)
     bar = tqdm(total=total_frames, initial=frames, unit="frames", dynamic_ncols=True, desc=f"{cfg.exp_name}/{cfg.variant}")
@@ -154,13 +170,7 @@ def train(cfg: DictConfig) -> dict:
             metrics[f"train/{key}"] = float(np.mean([m[key] for m in losses]))
         metrics["train/alpha"] = float(agent.loss_module.sac_loss.log_alpha.detach().exp())
         if cfg.train.eval_every and iteration % int(cfg.train.eval_every) == 0:
-            res = run_protocol(int(cfg.train.eval_simulators), 1, cfg.variant, eval_policy, seed=check_seed)
-            metrics["eval/metric"] = res.mean
-            if keep_best and (best is None or res.mean > best[0]):  # ties keep the earlier controller
-                best = (float(res.mean), iteration)
-                save_checkpoint({"agent": agent.state_dict(), "iteration": iteration, "frames": frames,
-                                 "metric": res.mean, "config": OmegaConf.to_container(cfg, resolve=True),
-                                 "encoder_path": str(encoder_path)}, best_path)  # load_trained reads it
+            metrics["eval/metric"], best = check(iteration, frames, best)
         logger.log_scalars(metrics, step=frames)
         bar.update(batch.numel())
         bar.set_postfix(ret=f"{metrics.get('train/episode_return', float('nan')):.2f}",

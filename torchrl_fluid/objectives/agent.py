@@ -51,6 +51,12 @@ class MetaSACConfig:
             transitions (:class:`ContextSACLoss`); 0 (the paper) turns it off.
         bc_filter: keep only the demonstrations the critic rates above the
             actor's action (the Q-filter); False imitates them all.
+        zero_mean_init: start the actor's Gaussian mean at 0 for every input
+            (the mean half of its last layer is zeroed), so the untrained
+            deterministic action is 0. Under a residual action
+            (:class:`~torchrl_fluid.transforms.ResidualAction`) the untrained
+            controller is then exactly the base controller, as residual RL
+            prescribes (Johannink et al. 2019); the exploration noise is unchanged.
         z_key, action_key: tensordict keys.
     """
 
@@ -70,6 +76,7 @@ class MetaSACConfig:
     alpha_init: float = 1.0
     bc_weight: float = 0.0
     bc_filter: bool = True
+    zero_mean_init: bool = False
     z_key: str = "z"
     action_key: str = "action"
 
@@ -179,8 +186,14 @@ def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, acti
     state_shapes = {**obs_shapes, **z_shape}
     state_keys = list(state_shapes)
 
+    actor_mlp = KeyedMLP(state_shapes, 2 * act_dim, cfg.actor_cells)
+    if cfg.zero_mean_init:
+        last = actor_mlp.net[-1]  # NormalParamExtractor reads its first act_dim outputs as the mean
+        with torch.no_grad():
+            last.weight[:act_dim].zero_()
+            last.bias[:act_dim].zero_()
     actor_net = TensorDictSequential(
-        TensorDictModule(KeyedMLP(state_shapes, 2 * act_dim, cfg.actor_cells), in_keys=state_keys, out_keys=["_actor_param"]),
+        TensorDictModule(actor_mlp, in_keys=state_keys, out_keys=["_actor_param"]),
         TensorDictModule(NormalParamExtractor(), in_keys=["_actor_param"], out_keys=["loc", "scale"]),
     )
     actor = ProbabilisticActor(
