@@ -224,3 +224,27 @@ def test_bc_without_the_filter_imitates_every_demonstration(monkeypatch):
     monkeypatch.setattr(loss, "q_min", lambda td, action: torch.zeros(action.shape[0]))  # would drop them all
     out = loss(buf.sample(16, 4))
     assert float(out["bc_kept"]) == 1.0 and float(out["loss_bc"]) > 0.0
+
+
+def test_zero_mean_init_starts_the_deterministic_action_at_zero_and_the_mean_still_learns():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    torch.manual_seed(0)
+    env = HiddenGainEnv(batch_size=8, horizon=6)
+    zero = make_meta_sac({**SMALL, "zero_mean_init": True}, env.observation_spec, env.action_spec)
+    plain = make_meta_sac(SMALL, env.observation_spec, env.action_spec)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        acted = env.rollout(6, zero.policy(), break_when_any_done=False)
+        other = env.rollout(6, plain.policy(), break_when_any_done=False)
+    assert torch.equal(acted["action"], torch.zeros_like(acted["action"]))  # tanh(0) maps to the range's middle
+    assert other["action"].abs().max() > 1e-3  # the default initialisation is not zero
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        explored = env.rollout(6, zero.policy(), break_when_any_done=False)
+    assert explored["action"].std() > 0.3  # only the mean is zeroed: the exploration noise is the usual one
+    buf = TrajectoryReplayBuffer(50, 6, context_length=3, exclude_keys=zero.transient_keys)
+    buf.extend(explored)
+    for _ in range(3):
+        zero.update(buf.sample(8, 4))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        trained = env.rollout(6, zero.policy(), break_when_any_done=False)
+    assert trained["action"].abs().max() > 0  # the zeroed weights get gradients: the mean moves

@@ -83,7 +83,8 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     assert [s for s, _ in scalars(run_dir, "train/episode_return")] == [80, 120, 160]
     demos = dict(scalars(run_dir, "train/bc_demos"))
     assert demos[40] == 1.0 and all(0.0 < demos[s] < 1.0 for s in (80, 120, 160))
-    assert [s for s, _ in scalars(run_dir, "eval/metric")] == [80, 160]  # eval_every=2
+    # eval_every=2, and train.check_start checks the untrained controller (the scripted one) at frame 0
+    assert [s for s, _ in scalars(run_dir, "eval/metric")] == [0, 80, 160]
     offline = list((run_dir / "wandb").rglob("offline-run-*"))
     assert offline, "wandb wrote no offline run"
     # checkpoint: everything a resume needs
@@ -95,7 +96,7 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     # keep_best: the final protocol evaluates the best-checked controller, checked on validation simulators
     best = load_checkpoint(run_dir / "best.pt")
     checks = dict(scalars(run_dir, "eval/metric"))
-    assert best["iteration"] in (2, 4) and best["frames"] == 40 * best["iteration"]
+    assert best["iteration"] in (0, 2, 4) and best["frames"] == 40 * best["iteration"]
     assert best["metric"] == pytest.approx(checks[best["frames"]]) == pytest.approx(max(checks.values()))
     assert tuple(ckpt["best"]) == (best["metric"], best["iteration"])
     from torchrl_fluid.training import load_trained

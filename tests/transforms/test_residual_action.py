@@ -137,3 +137,27 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
                          ({"scale": 0.3, "gain": 2}, "unknown keys")):
         with pytest.raises(ValueError, match=message):
             make_env({**cfg, "residual": bad}, 2, 0, encoder)
+
+
+def test_an_untrained_zero_mean_agent_on_the_residual_env_is_the_scripted_controller(encoder):
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_fluid.training import make_agent
+
+    cfg = {"name": "Scoop2D", "obs_grid": [16, 16], "distribution": {"resolutions": [64]},
+           "residual": {"base": "scripted", "scale": 0.3, "observe_base": True}}
+    small = {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8], "latent_dim": 4, "context_length": 4}
+    env = make_env(cfg, 2, 0, encoder)
+    agent = make_agent({"agent": {**small, "zero_mean_init": True}}, env)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        acted = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
+    plain = make_env({**cfg, "residual": None}, 2, 0, encoder)
+    shown = plain.rollout(STEPS, make_scripted_policy(plain), break_when_any_done=False)
+    torch.testing.assert_close(acted["next", "applied_action"], shown["action"])
+    torch.testing.assert_close(acted["next", "spoon"], shown["next", "spoon"])
+    # the default initialisation already corrects the scripted controller before any training
+    env = make_env(cfg, 2, 0, encoder)
+    agent = make_agent({"agent": small}, env)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        moved = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
+    assert not torch.allclose(moved["next", "applied_action"], shown["action"])
