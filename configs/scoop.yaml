@@ -46,7 +46,7 @@ train:
   eval_simulators: 16      # validation simulators x 1 trial per check
   eval_seed: 2024          # the checks' simulators (must differ from evaluation.seed: no test-set selection)
   keep_best: true          # the final protocol evaluates the best-checked controller (best.pt), not the last
-  check_start: true        # keep_best: also check the untrained controller (iteration 0), which a kept one must beat
+  check_start: true        # also check the untrained controller (frame 0); with keep_best a kept one must beat it
   checkpoint_every: 1      # iterations between checkpoints
   max_wall_hours: 2.0      # stop (checkpointed, resumable) after this long
 

@@ -129,9 +129,9 @@ def train(cfg: DictConfig) -> dict:
                              "encoder_path": str(encoder_path)}, best_path)  # load_trained reads it
         return res.mean, best
 
-    # the untrained controller is checked too (train.check_start): with env.residual and
-    # algo.agent.zero_mean_init it is the base controller, so a kept controller has checked better than it
-    if keep_best and cfg.train.get("check_start", False) and iteration == 0:
+    # where checks are on (train.eval_every), the untrained controller is checked too (train.check_start): with
+    # env.residual and algo.agent.zero_mean_init it is the base controller, which a kept controller must beat
+    if cfg.train.eval_every and cfg.train.get("check_start", False) and iteration == 0:
         start_metric, best = check(0, 0, best)
         logger.log_scalars({"eval/metric": start_metric}, step=0)
 

@@ -140,7 +140,11 @@ def test_targeted_scoop_recipe_with_her_from_demonstrations(work, encoder):
     run_dir = work / "targeted"
     summary = run_recipe("targeted_scoop", run_dir, *TINY, f"encoder.path={encoder}", "logger=csv",
                          "train.total_frames=120", "video.size=64", "evaluation.scripted=false", "env.residual=null",
-                         "train.prefill.policy=scripted", "train.prefill.demo_scenes=1", "algo.agent.bc_weight=5")
+                         "train.prefill.policy=scripted", "train.prefill.demo_scenes=1", "algo.agent.bc_weight=5",
+                         "train.eval_every=0")
+    # train.eval_every=0 turns the checks off, the start's too: nothing kept, the last controller evaluated
+    assert not (run_dir / "csv" / "scalars" / "eval" / "metric.csv").exists() and not (run_dir / "best.pt").exists()
+    assert summary["selected_iteration"] == summary["iterations"] == 3 and summary["best_check"] is None
     # evaluation.scripted=false: only the trained controller is evaluated and recorded (a sweep's other runs)
     assert [(r["label"], r["metric"]) for r in summary["results"]] == [("meta_sac", "success")]
     assert "scripted_video" not in summary and not (run_dir / "videos" / "scripted.mp4").exists()
