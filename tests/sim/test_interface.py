@@ -223,3 +223,12 @@ def test_bad_env_ids(sim):
         sim.reset(params(1), env_ids=torch.tensor([True, False]))
     with pytest.raises(ValueError, match="params describe 3 scenes but 1"):
         sim.reset(params(3), env_ids=[0])
+
+
+@pytest.mark.parametrize("n_steps", [0, -1, 1.5, True])
+def test_bad_n_steps_raise_and_leave_the_scenes_untouched(sim, n_steps):
+    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+    before = snapshot(sim)
+    with pytest.raises(ValueError, match=r"n_steps must be an int >= 1; got"):
+        sim.step(torch.zeros(3, 3), n_steps=n_steps)
+    assert_same(before, snapshot(sim))

@@ -70,6 +70,24 @@ def test_partial_reset_changes_only_the_named_scene(tank):
     assert torch.equal(mid["x"][1], fresh["x"][1]) and torch.equal(mid["balls"][1], fresh["balls"][1])
 
 
+def test_a_paused_scene_keeps_its_state_while_the_other_steps_and_reset_resumes_it(tank):
+    """The 3D simulator pauses as the 2D ones do (shared batching.BatchedScenes): a pool or an env
+    can hold scenes still without stepping them."""
+    sim = tank
+    sim.reset(_tank_params(), generator=torch.Generator().manual_seed(0))
+    sim.step(torch.zeros(2, 0, 4), n_steps=2)
+    before = _snapshot(sim)
+    sim.pause([1])
+    sim.step(torch.zeros(2, 0, 4), n_steps=3)
+    after = _snapshot(sim)
+    for k in before:
+        assert torch.equal(before[k][1], after[k][1]), k
+    assert after["time"][0] > before["time"][0] and not torch.equal(before["x"][0], after["x"][0])
+    sim.reset(_tank_params(1), env_ids=[1], generator=torch.Generator().manual_seed(0))
+    sim.step(torch.zeros(2, 0, 4), n_steps=1)
+    assert float(sim.state().time[1]) == pytest.approx(sim.cfg.control_dt)
+
+
 def test_divergence_raises_or_flags_and_freezes_only_that_scene(tank):
     sim = tank
     p = _tank_params()

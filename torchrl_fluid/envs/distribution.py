@@ -12,7 +12,7 @@ from typing import Mapping
 
 import torch
 
-from ..sim.mpm2d import RESOLUTION_RANGE
+from ..sim.scene2d import RESOLUTION_RANGE
 from ..sim.params import PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D
 
 # Fixed (non-drawn) values SceneParams2D.default accepts.

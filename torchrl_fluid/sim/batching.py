@@ -67,15 +67,25 @@ def check_command(command, batch_size: int, bounds, what: str = "command",
 
 
 class BatchedScenes:
-    """Bookkeeping shared by the batched 2D simulators (needs ``B``, ``_has_reset``,
-    ``_params`` and a Taichi per-scene ``active`` field).
+    """Bookkeeping shared by the batched simulators (2D and 3D).
 
     * which scenes a reset or pause names (:func:`scene_ids`);
     * the parameters in force per scene, updated row-wise at partial resets;
+    * :meth:`step`: checks, the command written, the control steps, the
+      divergence check;
     * pausing: paused scenes keep their state and cost nothing in ``step``;
       ``reset`` resumes them. A :class:`~torchrl_fluid.sim.pool.SimulatorPool2D`
       uses it to keep each env scene live in exactly one simulator.
+
+    A simulator sets ``B``, ``_has_reset``, ``_params``, ``cfg`` (with
+    ``on_divergence``), Taichi per-scene ``active`` and ``diverged`` fields and
+    ``divergence_reasons`` (its codes in words), and provides
+    ``_check_command`` (validate and clip, returning what
+    ``_write_command`` stores in its fields), ``_advance(n_steps)`` and
+    ``scene_parameters(b)``.
     """
+
+    divergence_reasons: dict = {}
 
     def _scene_ids(self, env_ids) -> list[int]:
         return scene_ids(env_ids, self.B)
@@ -86,22 +96,6 @@ class BatchedScenes:
         if ids and not self._has_reset and len(ids) != self.B:
             raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
         return ids
-
-    def _checked_params(self, params, n: int):
-        """``params`` for ``n`` reset scenes (default values when None), validated against
-        this simulator's limits (needs ``N``, ``cfg``, ``min_thickness``, ``min_radius``)."""
-        from .params import SceneParams2D
-
-        if params is None:
-            params = SceneParams2D.default(n, max_balls=self.N, num_balls=min(5, self.N))
-        if not isinstance(params, SceneParams2D):
-            raise ValueError(f"params must be a SceneParams2D; got {type(params).__name__}")
-        if params.n != n:
-            raise ValueError(f"params describe {params.n} scenes but {n} scenes are being reset")
-        return params.validate(
-            self.N, min_thickness=self.min_thickness, max_stiffness=self.cfg.max_stiffness,
-            max_gravity=self.cfg.max_gravity, min_radius=self.min_radius,
-        )
 
     def _store_params(self, realised, ids: torch.Tensor) -> None:
         """Record the realised parameters of the reset scenes ``ids``."""
@@ -115,6 +109,40 @@ class BatchedScenes:
                     setattr(self._params, key, mine)
                 mine[ids.long()] = value
         self._has_reset = True
+
+    @property
+    def params(self):
+        """The parameters in force per scene, with realised initial layouts."""
+        if self._params is None:
+            raise RuntimeError("call reset() first")
+        return self._params
+
+    def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
+        """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
+
+        Args:
+            command: held for the steps and clipped to the config's bounds. 2D
+                simulators: (B, 3) spoon accelerations (x, y, angle) in world
+                units. :class:`~torchrl_fluid.sim.mpm3d.MPMSimulator3D`:
+                (B, num_spouts, 4), per spout the accelerations of (x_X, x_Z,
+                w_XY) and the out-flux in [0, 1].
+            n_steps: control steps to take with this command.
+
+        Raises:
+            ValueError: wrong shape, dtype, or non-finite command; ``n_steps`` not an int >= 1.
+            SimulationDiverged: a scene went non-finite or ran away, when
+                ``on_divergence="raise"``.
+        """
+        if not self._has_reset:
+            raise RuntimeError("call reset() before step()")
+        if not isinstance(n_steps, int) or isinstance(n_steps, bool) or n_steps < 1:
+            raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
+        self._write_command(self._check_command(command))
+        self._advance(n_steps)
+        self._check_divergence()
+
+    def _check_divergence(self) -> None:
+        raise_if_diverged(self, self.divergence_reasons)
 
     def pause(self, env_ids) -> None:
         """Stop stepping the named scenes (``None``: all) until their next reset."""

@@ -37,116 +37,43 @@ simulator; Taichi's offline cache keeps the compiled kernels across runs.
 
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import dataclass
 
 import taichi as ti
 import torch
 
-from .params import SceneParams2D, VALID_RANGES
-from .runtime import ensure_taichi
-from .spoon import balls_in_spoon
-from .state import SimState2D, SimulationDiverged, DIVERGENCE_REASONS
-from . import layout as _layout
-from .batching import raise_if_diverged, BatchedScenes, check_command
-from .rigid2d import RigidBodies2D, _cross, _is_finite
+from .params import SceneParams2D
+from .state import DIVERGENCE_REASONS
+from .rigid2d import _cross, _is_finite
+from .mpm_common import SCENE_STRIDE, MPMLayouts, resolve_layout
+from .scene2d import Scene2DConfig, Scenes2D, need
 
-# Table 9 of the paper: bounds on the spoon's pose, velocity and acceleration (x, y, angle).
-TABLE9_POSITION_BOUNDS = ((0.0, 0.0, -3.0), (1.0, 1.0, 3.0))
-TABLE9_VELOCITY_BOUNDS = ((-4.0, -4.0, -12.0), (4.0, 4.0, 12.0))
-TABLE9_ACCELERATION_BOUNDS = ((-50.0, -50.0, -150.0), (50.0, 50.0, 150.0))
-
-RESOLUTION_RANGE = (32, 1024)
-_SCENE_STRIDE = 512  # loop iterations per scene in the owned kernel (see _step_owned)
 
 
 @dataclass
-class MPM2DConfig:
-    """What fixes a 2D simulator's fields and kernels (all else is per-scene, see SceneParams2D).
+class MPM2DConfig(Scene2DConfig):
+    """What fixes a 2D MPM simulator's fields and kernels (all else is per-scene, see SceneParams2D).
 
-    Attributes:
-        resolution: grid cells per side of the unit tank (paper: 128-192 for
-            training, 512 for test; valid 32-1024).
-        batch_size: number of independent scenes.
-        max_balls: ball slots per scene (a scene uses ``num_balls`` of them).
-        water_depth: height of the initial pool, as a fraction of the tank.
-        particles_per_cell: particles per cell along each axis (2 gives 4 per
-            cell, the MLS-MPM default); the particle count follows resolution.
-        control_dt: seconds per control step (paper: 0.012).
+    Attributes (beside :class:`~torchrl_fluid.sim.scene2d.Scene2DConfig`'s):
+        particles_per_cell: 1-4 (2 gives 4 per cell, the MLS-MPM default).
         cfl: Courant number for the time step: ``dt = cfl * dx / (c + v_ref)``
             with sound speed ``c = sqrt(max_stiffness)``.
-        max_stiffness, max_gravity: the largest values a scene may use; the
-            substep count is sized for them, so every scene's trajectory is
-            independent of its batch mates.
-        spoon_*_bounds: (low, high) for (x, y, angle) of the spoon's pose,
-            velocity and acceleration (Table 9 of the paper).
-        restitution, friction: of rigid contacts.
-        arch: Taichi arch when this simulator starts the runtime.
         layout: ``"owned"``, ``"atomic"`` or ``"auto"`` (owned on CPU).
-        on_divergence: ``"raise"`` a SimulationDiverged error, or ``"flag"``
-            the scene (it freezes; ``state().diverged`` says so; reset revives it).
+        coupling_band: how far past a ball's surface, in cells, grid nodes exchange
+            normal momentum with it.
     """
 
-    resolution: int = 128
-    batch_size: int = 1
-    max_balls: int = 6
-    water_depth: float = 0.3
-    particles_per_cell: int = 2
-    control_dt: float = 0.012
-    cfl: float = 0.5
-    max_stiffness: float = 1000.0
-    max_gravity: float = 100.0
-    spoon_position_bounds: tuple = TABLE9_POSITION_BOUNDS
-    spoon_velocity_bounds: tuple = TABLE9_VELOCITY_BOUNDS
-    spoon_acceleration_bounds: tuple = TABLE9_ACCELERATION_BOUNDS
-    restitution: float = 0.1
-    friction: float = 0.5
-    arch: str = "cpu"
     layout: str = "auto"
-    on_divergence: str = "raise"
-    boundary_cells: int = 3
     coupling_band: float = 0.5
 
     def validate(self) -> "MPM2DConfig":
-        def need(cond, msg):
-            if not cond:
-                raise ValueError(msg)
-
-        lo, hi = RESOLUTION_RANGE
-        need(isinstance(self.resolution, int) and lo <= self.resolution <= hi,
-             f"resolution must be an int in [{lo}, {hi}] (paper: 128-192 train, 512 test); got {self.resolution!r}")
-        need(isinstance(self.batch_size, int) and self.batch_size >= 1, f"batch_size must be an int >= 1; got {self.batch_size!r}")
-        need(isinstance(self.max_balls, int) and 0 <= self.max_balls <= 32, f"max_balls must be an int in [0, 32]; got {self.max_balls!r}")
-        need(0.0 <= self.water_depth <= 0.8, f"water_depth must lie in [0, 0.8] (0 is an empty tank); got {self.water_depth}")
+        super().validate()
         need(isinstance(self.particles_per_cell, int) and 1 <= self.particles_per_cell <= 4,
              f"particles_per_cell must be an int in [1, 4]; got {self.particles_per_cell!r}")
-        need(0.0 < self.control_dt <= 0.1, f"control_dt must lie in (0, 0.1] seconds; got {self.control_dt}")
         need(0.05 <= self.cfl <= 1.0, f"cfl must lie in [0.05, 1.0]; got {self.cfl}")
-        s_lo, s_hi = VALID_RANGES["stiffness"]
-        need(s_lo <= self.max_stiffness <= s_hi, f"max_stiffness must lie in [{s_lo}, {s_hi}]; got {self.max_stiffness}")
-        g_lo, g_hi = VALID_RANGES["gravity"]
-        need(0.0 < self.max_gravity <= g_hi, f"max_gravity must lie in (0, {g_hi}]; got {self.max_gravity}")
-        for name in ("spoon_position_bounds", "spoon_velocity_bounds", "spoon_acceleration_bounds"):
-            b = getattr(self, name)
-            ok = len(b) == 2 and all(len(x) == 3 for x in b) and all(l <= h for l, h in zip(*b))
-            need(ok, f"{name} must be ((lo_x, lo_y, lo_angle), (hi_x, hi_y, hi_angle)) with lo <= hi; got {b!r}")
-        need(0.0 <= self.restitution <= 1.0, f"restitution must lie in [0, 1]; got {self.restitution}")
-        need(0.0 <= self.friction <= 2.0, f"friction must lie in [0, 2]; got {self.friction}")
         need(self.layout in ("auto", "owned", "atomic"), f"layout must be 'auto', 'owned' or 'atomic'; got {self.layout!r}")
-        need(self.on_divergence in ("raise", "flag"), f"on_divergence must be 'raise' or 'flag'; got {self.on_divergence!r}")
         need(0.0 <= self.coupling_band <= 3.0, f"coupling_band must lie in [0, 3] cells; got {self.coupling_band}")
-        need(isinstance(self.boundary_cells, int) and 2 <= self.boundary_cells <= 8,
-             f"boundary_cells must be an int in [2, 8]; got {self.boundary_cells!r}")
         return self
-
-    @property
-    def dx(self) -> float:
-        return 1.0 / self.resolution
-
-    @property
-    def reference_speed(self) -> float:
-        """Largest material speed the time step allows for: the spoon's bound plus free-fall headroom."""
-        vmax = max(abs(v) for v in self.spoon_velocity_bounds[0][:2] + self.spoon_velocity_bounds[1][:2])
-        return vmax + 2.0
 
     @property
     def num_substeps(self) -> int:
@@ -156,13 +83,10 @@ class MPM2DConfig:
         dt_gravity = self.cfl * math.sqrt(self.dx / self.max_gravity)
         return max(1, math.ceil(self.control_dt / min(dt_sound, dt_gravity) - 1e-9))
 
-    @property
-    def substep_dt(self) -> float:
-        return self.control_dt / self.num_substeps
 
 
 @ti.data_oriented
-class MPMSimulator2D(RigidBodies2D, BatchedScenes):
+class MPMSimulator2D(MPMLayouts, Scenes2D):
     """B scenes of 2D water, balls and a spoon, stepped together.
 
     Typical use::
@@ -177,44 +101,25 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
         config: an :class:`MPM2DConfig` (or keyword overrides of it).
     """
 
-    def __init__(self, config: MPM2DConfig | None = None, **overrides):
-        cfg = config if config is not None else MPM2DConfig()
-        if overrides:
-            cfg = MPM2DConfig(**{**asdict(cfg), **overrides})
-        self.cfg = cfg.validate()
-        self.runtime = ensure_taichi(cfg.arch)
-        layout = cfg.layout
-        if layout == "auto":
-            layout = "owned" if self.runtime.is_cpu else "atomic"
-        self.layout = layout
+    divergence_reasons = DIVERGENCE_REASONS
 
-        n = cfg.resolution
-        self.B, self.N, self.n = cfg.batch_size, cfg.max_balls, n
-        self.dx = 1.0 / n
-        self.inv_dx = float(n)
-        self.bound = cfg.boundary_cells
+    def __init__(self, config: MPM2DConfig | None = None, **overrides):
+        self._init_scenes(MPM2DConfig, config, overrides)
+        cfg = self.cfg
+        self.layout = resolve_layout(cfg.layout, self.runtime)
+        self.inv_dx = float(self.n)
         # Nodes 0..bound-1 and n-bound..n-1 are wall nodes; water reaches 1.5 cells past the
         # last free node's neighbour, which is where the tank's faces are (see layout.tank_walls).
-        self.wall_lo, self.wall_hi = _layout.tank_walls(cfg)
+        self.bound = cfg.boundary_cells
         spacing = self.dx / cfg.particles_per_cell
         self.p_vol = spacing * spacing
         self.p_mass = self.p_vol * 1.0  # water density 1
-        self.P = _layout.max_particles(cfg)
-        self.n_substeps = cfg.num_substeps
-        self.dt = cfg.substep_dt
         # Beyond this a particle crosses a cell per substep: MPM is no longer valid there.
         self.speed_limit = self.dx / self.dt
         self.min_thickness = 1.5 * self.dx
         self.min_radius = 1.5 * self.dx
-        self._nb = max(self.N, 1)
         self.coupling_band = cfg.coupling_band * self.dx
-        self._vel_lo = [float(v) for v in cfg.spoon_velocity_bounds[0]]
-        self._vel_hi = [float(v) for v in cfg.spoon_velocity_bounds[1]]
-        self._pos_lo = [float(v) for v in cfg.spoon_position_bounds[0]]
-        self._pos_hi = [float(v) for v in cfg.spoon_position_bounds[1]]
         self._alloc()
-        self._params: SceneParams2D | None = None
-        self._has_reset = False
 
     # ------------------------------------------------------------------ fields
     def _alloc(self):
@@ -224,46 +129,17 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
         self.v = ti.Vector.field(2, f32, shape=(B, P))
         self.C = ti.Matrix.field(2, 2, f32, shape=(B, P))
         self.J = ti.field(f32, shape=(B, P))
-        self.n_part = ti.field(ti.i32, shape=B)
         self.grid_v = ti.Vector.field(2, f32, shape=(B, n, n))
         self.grid_m = ti.field(f32, shape=(B, n, n))
         self.grid_flag = ti.field(ti.i32, shape=(B, n, n))  # node near a rigid surface
         self.pbox = ti.Vector.field(4, f32, shape=B)  # particle bounds xmin, xmax, ymin, ymax
         self.gbox = ti.Vector.field(4, ti.i32, shape=B)  # grid nodes in use i0, i1, j0, j1 (inclusive)
-        self.active = ti.field(ti.i32, shape=B)
-        self.diverged = ti.field(ti.i32, shape=B)
-        self.time = ti.field(ti.f64, shape=B)
         self.fluid_mass = ti.field(f32, shape=B)
-        self.gravity = ti.field(f32, shape=B)
         self.stiffness = ti.field(f32, shape=B)
-        # balls
-        self.bx = ti.Vector.field(2, f32, shape=(B, Nb))
-        self.bv = ti.Vector.field(2, f32, shape=(B, Nb))
-        self.btheta = ti.field(f32, shape=(B, Nb))
-        self.bomega = ti.field(f32, shape=(B, Nb))
-        self.br = ti.field(f32, shape=(B, Nb))
-        self.bmass = ti.field(f32, shape=(B, Nb))
-        self.bactive = ti.field(ti.i32, shape=(B, Nb))
-        self.bimpulse = ti.Vector.field(2, f32, shape=(B, Nb))  # water impulse over the control step
-        self.bcontact = ti.field(ti.i32, shape=(B, Nb, 3))  # wall, ball, spoon contact this control step
-        # spoon
-        self.s_pose = ti.Vector.field(3, f32, shape=B)
-        self.s_vel = ti.Vector.field(3, f32, shape=B)
-        self.s_cmd = ti.Vector.field(3, f32, shape=B)
-        self.s_shape = ti.Vector.field(5, f32, shape=B)
-        self.s_aabb = ti.Vector.field(4, f32, shape=B)
-        self.s_impulse = ti.Vector.field(3, f32, shape=B)  # water impulse on the spoon (x, y, angular)
+        self._alloc_bodies()  # balls, spoon, per-scene bookkeeping (scene2d.Scenes2D)
 
     # (spoon geometry, kinematics and ball contacts: rigid2d.RigidBodies2D)
     # --------------------------------------------------------------- substeps
-    @ti.func
-    def _begin_control_step(self, b):
-        self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
-        for k in range(self._nb):
-            self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
-            for c in ti.static(range(3)):
-                self.bcontact[b, k, c] = 0
-
     @ti.func
     def _grid_box_from_particles(self, b):
         pb = self.pbox[b]
@@ -413,28 +289,8 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
             new_v += weight * g_v
             new_C += 4.0 * self.inv_dx * weight * g_v.outer_product(dpos)
         xn = xp + dt * new_v
-        if self.grid_flag[b, base[0] + 1, base[1] + 1] == 1:
-            for k in range(self.N):
-                if self.bactive[b, k] == 1:
-                    d = xn - self.bx[b, k]
-                    r = self.br[b, k]
-                    d2 = d.norm_sqr()
-                    if d2 < r * r:
-                        dist = ti.sqrt(d2)
-                        nrm = ti.Vector([0.0, 1.0])
-                        if dist > 1e-9:
-                            nrm = d / dist
-                        xn = self.bx[b, k] + nrm * r
-                        vn = (new_v - self.bv[b, k]).dot(nrm)
-                        if vn < 0.0:
-                            new_v -= vn * nrm
-            if self._in_spoon_aabb(b, xn):
-                phi, nrm = self._spoon_sdf(b, xn)
-                if phi < 0.0:
-                    xn -= phi * nrm
-                    vn = (new_v - self._spoon_point_velocity(b, xn)).dot(nrm)
-                    if vn < 0.0:
-                        new_v -= vn * nrm
+        if self.grid_flag[b, base[0] + 1, base[1] + 1] == 1:  # only near a body
+            xn, new_v = self._push_out_of_bodies(b, xn, new_v)
         ok = _is_finite(xn[0]) and _is_finite(xn[1]) and _is_finite(new_v[0]) and _is_finite(new_v[1])
         if not ok:
             self.diverged[b] = 1
@@ -445,12 +301,7 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
             self.diverged[b] = 2
         lo, hi = 1.0 * self.dx, 1.0 - 2.0 * self.dx
         xn = ti.min(ti.max(xn, lo), hi)
-        # Water holds no tension, so J > 1 would only store a stretch that never acts:
-        # capping it at 1 lets separated water rejoin at zero pressure (free-surface behaviour).
-        Jn = ti.min(self.J[b, p] * (1.0 + dt * new_C.trace()), 1.0)
-        if not (Jn > 0.05):
-            self.diverged[b] = 3
-            Jn = ti.max(Jn, 0.05)
+        Jn = self._next_J(b, p, dt, new_C)
         self.x[b, p] = xn
         self.v[b, p] = new_v
         self.C[b, p] = new_C
@@ -466,10 +317,10 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
         # (loop_config(block_dim=...) does not change that), so a plain ``for b in range(B)``
         # runs every scene on one thread. Spacing scenes 512 iterations apart puts each in
         # its own block.
-        for t in range(self.B * _SCENE_STRIDE):
-            if t % _SCENE_STRIDE != 0:
+        for t in range(self.B * SCENE_STRIDE):
+            if t % SCENE_STRIDE != 0:
                 continue
-            b = t // _SCENE_STRIDE
+            b = t // SCENE_STRIDE
             for _ in range(n_ctrl):
                 if self.active[b] == 1:
                     self._begin_control_step(b)
@@ -499,23 +350,11 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
 
     # -------------------------------------------- atomic layout (GPU): per-phase launches
     @ti.kernel
-    def _k_begin(self):
-        for b in range(self.B):
-            if self.active[b] == 1:
-                self._begin_control_step(b)
-
-    @ti.kernel
     def _k_clear(self):
         for b in range(self.B):
             self.fluid_mass[b] = 0.0
         for b, i, j in self.grid_m:
             self._clear_node(b, i, j)
-
-    @ti.kernel
-    def _k_p2g(self, dt: ti.f32):
-        for b, p in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and p < self.n_part[b]:
-                self._p2g(b, p, dt, False)
 
     @ti.kernel
     def _k_grid(self, dt: ti.f32):
@@ -530,20 +369,6 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
                 self._couple_balls(b, dt)
                 self._rigid_step(b, dt)
                 self._spoon_kinematics(b, dt)
-
-    @ti.kernel
-    def _k_g2p(self, dt: ti.f32):
-        for b, p in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and p < self.n_part[b]:
-                self._g2p(b, p, dt, False)
-
-    @ti.kernel
-    def _k_end(self, dt: ti.f32):
-        for b in range(self.B):
-            if self.active[b] == 1:
-                self.time[b] += dt
-                if self.diverged[b] != 0:
-                    self.active[b] = 0
 
     def _step_atomic(self, n_ctrl: int, n_sub: int, dt: float):
         for _ in range(n_ctrl):
@@ -571,7 +396,6 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
     ):
         for q in range(ids.shape[0]):
             b = ids[q]
-            self.n_part[b] = npart[q]
             lo = ti.Vector([1e9, 1e9])
             hi = ti.Vector([-1e9, -1e9])
             for p in range(self.P):
@@ -595,107 +419,18 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
             self.gbox[b] = ti.Vector([0, self.n - 1, 0, self.n - 1])
             if full_grid == 0:
                 self._grid_box_from_particles(b)
-            self.gravity[b] = scal[q, 0]
             self.stiffness[b] = scal[q, 1]
             self.fluid_mass[b] = npart[q] * self.p_mass
-            self.time[b] = 0.0
-            self.active[b] = 1
-            self.diverged[b] = 0
-            for k in range(self._nb):
-                self.bx[b, k] = ti.Vector([balls[q, k, 0], balls[q, k, 1]])
-                self.br[b, k] = balls[q, k, 2]
-                self.bmass[b, k] = balls[q, k, 3]
-                self.bactive[b, k] = ti.cast(balls[q, k, 4], ti.i32)
-                self.bv[b, k] = ti.Vector([0.0, 0.0])
-                self.btheta[b, k] = 0.0
-                self.bomega[b, k] = 0.0
-                self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
-                for c in ti.static(range(3)):
-                    self.bcontact[b, k, c] = 0
-            self.s_pose[b] = ti.Vector([spoon[q, 0], spoon[q, 1], spoon[q, 2]])
-            self.s_vel[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.s_cmd[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.s_shape[b] = ti.Vector([spoon[q, 3], spoon[q, 4], spoon[q, 5], spoon[q, 6], spoon[q, 7]])
-            self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
-            self._update_spoon_aabb(b)
+            self._reset_bodies(b, q, npart, scal[q, 0], balls, spoon)
 
-    def reset(self, params: SceneParams2D | None = None, env_ids=None, generator: torch.Generator | None = None) -> None:
-        """Re-initialise some scenes (all by default) with new parameters and layouts.
-
-        Args:
-            params: parameters for the scenes being reset (first dim = their
-                number); ``None`` uses :meth:`SceneParams2D.default`.
-            env_ids: which scenes: ``None`` (all), a bool mask of shape (B,)
-                or a 1-D tensor/list of indices.
-            generator: torch Generator for the drawn ball layout.
-
-        The scenes not named keep their whole state untouched.
-        """
-        ids = self._reset_ids(env_ids)
-        if len(ids) == 0:
-            return
-        params = self._checked_params(params, len(ids))
-        init = _layout.initial_layout(self.cfg, params, self.P, generator=generator)
-        ids_t = torch.as_tensor(ids, dtype=torch.int32)
+    def _reset_scenes(self, ids: torch.Tensor, params: SceneParams2D, init) -> None:
         scal = torch.stack([params.gravity, params.stiffness], -1).float().contiguous()
         self._k_reset(
-            ids_t, init.particles.contiguous(), init.J.contiguous(), init.num_particles.int().contiguous(),
+            ids, init.particles.contiguous(), init.J.contiguous(), init.num_particles.int().contiguous(),
             scal, init.balls.contiguous(), init.spoon.contiguous(), 1 if self.layout == "atomic" else 0,
         )
-        # keep the parameters (with the realised layout) for state() and error messages
-        realised = params.replace(ball_position=init.balls[:, : self.N, :2].clone(), spoon_pose=init.spoon[:, :3].clone())
-        self._store_params(realised, ids_t)
 
     # ------------------------------------------------------------------- step
-    def pool_box(self) -> tuple[float, float, float, float]:
-        """(x0, x1, y0, y1) of the initial water block: y1 is the still-water level."""
-        return _layout.pool_box(self.cfg)
-
-    def _check_command(self, command) -> torch.Tensor:
-        return check_command(command, self.B, self.cfg.spoon_acceleration_bounds)
-
-    def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
-        """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
-
-        Args:
-            command: (B, 3) spoon acceleration (x, y, angle) in world units,
-                clipped to ``spoon_acceleration_bounds``; held for the steps.
-            n_steps: control steps to take with this command.
-
-        Raises:
-            ValueError: wrong shape, dtype, or non-finite command.
-            SimulationDiverged: a scene went non-finite or ran away, when
-                ``on_divergence="raise"``.
-        """
-        if not self._has_reset:
-            raise RuntimeError("call reset() before step()")
-        if not isinstance(n_steps, int) or n_steps < 1:
-            raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
-        cmd = self._check_command(command)
-        self.s_cmd.from_torch(cmd)
-        if self.layout == "owned":
-            self._step_owned(n_steps, self.n_substeps, self.dt)
-        else:
-            self._step_atomic(n_steps, self.n_substeps, self.dt)
-        self._check_divergence()
-
-    def _check_divergence(self):
-        raise_if_diverged(self, DIVERGENCE_REASONS)
-
-    def scene_parameters(self, b: int) -> dict:
-        """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""
-        p = self._params
-        nb = int(p.num_balls[b])
-        return {
-            "resolution": self.n,
-            "gravity": float(p.gravity[b]),
-            "stiffness": float(p.stiffness[b]),
-            "num_balls": nb,
-            "density_ratio": [round(float(x), 4) for x in p.density_ratio[b, :nb]],
-            "ball_radius": [round(float(x), 4) for x in p.ball_radius[b, :nb]],
-            "spoon_shape": [round(float(x), 4) for x in p.spoon_shape[b]],
-        }
-
     # ------------------------------------------------------------------- state
     @ti.kernel
     def _k_export_grid(self, out: ti.types.ndarray(dtype=ti.f32, ndim=4)):
@@ -720,47 +455,8 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
             out[dead] = 0.0
         return out
 
-    def state(self, grid: bool = True) -> SimState2D:
-        """Everything observable, as torch tensors on CPU (no per-element Python loops).
-
-        Args:
-            grid: also export the (B, 2, H, W) grid velocity (the costly part).
-        """
-        if not self._has_reset:
-            raise RuntimeError("call reset() before state()")
-        N = self.N
-        bx = self.bx.to_torch()[:, :N]
-        bv = self.bv.to_torch()[:, :N]
-        balls = torch.cat([bx, self.btheta.to_torch()[:, :N, None], bv, self.bomega.to_torch()[:, :N, None]], -1)
-        mask = self.bactive.to_torch()[:, :N] == 1
-        spoon = torch.cat([self.s_pose.to_torch(), self.s_vel.to_torch()], -1)
-        shape = self.s_shape.to_torch()
-        diverged = self.diverged.to_torch() != 0
-        s_imp = self.s_impulse.to_torch() / self.cfg.control_dt
-        b_imp = self.bimpulse.to_torch()[:, :N] / self.cfg.control_dt
-        contacts = self.bcontact.to_torch()[:, :N] == 1
-        radius = self.br.to_torch()[:, :N]
-        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape, radius) & mask
-        state = SimState2D(
-            balls=balls * mask[..., None],
-            ball_mask=mask,
-            ball_radius=radius * mask,
-            spoon=spoon,
-            spoon_shape=shape,
-            spoon_force=s_imp[:, :2],
-            spoon_torque=s_imp[:, 2],
-            ball_fluid_force=b_imp * mask[..., None],
-            in_spoon=in_spoon,
-            contacts=contacts & mask[..., None],
-            fluid_mass=self.fluid_mass.to_torch(),
-            particle_count=self.n_part.to_torch().long(),
-            time=self.time.to_torch().float(),
-            diverged=diverged,
-            grid_velocity=self.grid_velocity() if grid else None,
-        )
-        if diverged.any():
-            state = state.sanitized(diverged)
-        return state
+    def _fluid_mass(self) -> torch.Tensor:
+        return self.fluid_mass.to_torch()
 
     def particles(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Particle positions (B, P, 2), velocities (B, P, 2) and a (B, P) mask of the live ones."""
@@ -771,16 +467,3 @@ class MPMSimulator2D(RigidBodies2D, BatchedScenes):
     def particle_J(self) -> torch.Tensor:
         """(B, P) volume ratio J of every particle slot (1 is uncompressed)."""
         return self.J.to_torch()
-
-    @property
-    def params(self) -> SceneParams2D:
-        """The parameters in force per scene, with realised initial layouts."""
-        if self._params is None:
-            raise RuntimeError("call reset() first")
-        return self._params
-
-    def render(self, scene: int = 0, size: int = 384):
-        """An (H, W, 3) uint8 frame of one scene: water, balls (a colour each) and spoon."""
-        from .render2d import render_scene
-
-        return render_scene(self, scene, size=size)

@@ -38,16 +38,16 @@ from dataclasses import asdict
 import taichi as ti
 import torch
 
-from .batching import raise_if_diverged, scene_ids
+from .batching import BatchedScenes
+from .mpm_common import SCENE_STRIDE, MPMLayouts, resolve_layout
 from .config3d import MPM3DConfig
 from .params3d import DEFAULT_BALL_RADIUS_3D, SceneParams3D
 from .runtime import ensure_taichi
-from .state3d import SimState3D, SimulationDiverged, DIVERGENCE_REASONS
+from .state3d import SimState3D, DIVERGENCE_REASONS
 from . import layout3d as _layout
 
 _AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 _BLOCK = 4  # cells per side of a grid block: owned-layout grid loops visit only blocks holding water
-_SCENE_STRIDE = 512  # loop iterations per scene in the owned kernel (Taichi's CPU block size)
 
 
 @ti.func
@@ -68,7 +68,7 @@ def _finite3(v):
 
 
 @ti.data_oriented
-class MPMSimulator3D:
+class MPMSimulator3D(MPMLayouts, BatchedScenes):
     """B scenes of 3D water, spouts and balls, stepped together.
 
     Typical use::
@@ -81,16 +81,15 @@ class MPMSimulator3D:
         state = sim.state()                               # torch tensors, see SimState3D
     """
 
+    divergence_reasons = DIVERGENCE_REASONS
+
     def __init__(self, config: MPM3DConfig | None = None, **overrides):
         cfg = config if config is not None else MPM3DConfig()
         if overrides:
             cfg = MPM3DConfig(**{**asdict(cfg), **overrides})
         self.cfg = cfg.validate()
         self.runtime = ensure_taichi(cfg.arch)
-        layout = cfg.layout
-        if layout == "auto":
-            layout = "owned" if self.runtime.is_cpu else "atomic"
-        self.layout = layout
+        self.layout = resolve_layout(cfg.layout, self.runtime)
 
         self.B, self.N, self.S = cfg.batch_size, cfg.max_balls, cfg.num_spouts
         self.K = cfg.num_keys if cfg.keys else 0
@@ -476,10 +475,7 @@ class MPMSimulator3D:
                 self.diverged[b] = 2
             for d in ti.static(range(3)):
                 xn[d] = ti.min(ti.max(xn[d], self.dx), (self.grid_shape[d] - 2) * self.dx)
-            Jn = ti.min(self.J[b, p] * (1.0 + dt * new_C.trace()), 1.0)
-            if not (Jn > 0.05):
-                self.diverged[b] = 3
-                Jn = ti.max(Jn, 0.05)
+            Jn = self._next_J(b, p, dt, new_C)
             self.x[b, p] = xn
             self.v[b, p] = new_v
             self.C[b, p] = new_C
@@ -701,10 +697,10 @@ class MPMSimulator3D:
     @ti.kernel
     def _step_owned(self, n_ctrl: ti.i32, n_sub: ti.i32, dt: ti.f32):
         # Scenes sit 512 iterations apart so Taichi's CPU blocks give each its own thread.
-        for t in range(self.B * _SCENE_STRIDE):
-            if t % _SCENE_STRIDE != 0:
+        for t in range(self.B * SCENE_STRIDE):
+            if t % SCENE_STRIDE != 0:
                 continue
-            b = t // _SCENE_STRIDE
+            b = t // SCENE_STRIDE
             for _ in range(n_ctrl):
                 if self.active[b] == 1:
                     self._begin_control_step(b)
@@ -751,12 +747,6 @@ class MPMSimulator3D:
 
     # -------------------------------------------- atomic layout (GPU): per-phase launches
     @ti.kernel
-    def _k_begin(self):
-        for b in range(self.B):
-            if self.active[b] == 1:
-                self._begin_control_step(b)
-
-    @ti.kernel
     def _k_emit(self, dt: ti.f32):
         for b in range(self.B):
             if self.active[b] == 1:
@@ -768,12 +758,6 @@ class MPMSimulator3D:
             self.fluid_mass[b] = 0.0
         for b, i, j, k in self.grid_m:
             self._clear_node(b, i, j, k)
-
-    @ti.kernel
-    def _k_p2g(self, dt: ti.f32):
-        for b, p in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and p < self.n_part[b]:
-                self._p2g(b, p, dt, False)
 
     @ti.kernel
     def _k_grid(self, dt: ti.f32):
@@ -788,20 +772,6 @@ class MPMSimulator3D:
                 self._couple_balls(b, dt, False)
                 self._rigid_step(b, dt)
                 self._spout_kinematics(b, dt)
-
-    @ti.kernel
-    def _k_g2p(self, dt: ti.f32):
-        for b, p in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and p < self.n_part[b]:
-                self._g2p(b, p, dt, False)
-
-    @ti.kernel
-    def _k_end(self, dt: ti.f32):
-        for b in range(self.B):
-            if self.active[b] == 1:
-                self.time[b] += dt
-                if self.diverged[b] != 0:
-                    self.active[b] = 0
 
     @ti.kernel
     def _k_compact(self):
@@ -911,11 +881,9 @@ class MPMSimulator3D:
         The scenes not named keep their whole state. Spouts start at rest with
         zero flux.
         """
-        ids = scene_ids(env_ids, self.B)
+        ids = self._reset_ids(env_ids)
         if len(ids) == 0:
             return
-        if not self._has_reset and len(ids) != self.B:
-            raise ValueError(f"the first reset must reset all {self.B} scenes; got env_ids for {len(ids)}")
         if params is None:
             radius = max(DEFAULT_BALL_RADIUS_3D, self.min_radius)  # coarse grids need bigger balls
             params = SceneParams3D.default(len(ids), max_balls=self.N, num_balls=self.N, ball_radius=radius)
@@ -938,16 +906,7 @@ class MPMSimulator3D:
                                   ball_velocity=init.ball_velocity[:, : self.N].clone(),
                                   spout_pose=init.spouts[:, : self.S].clone(),
                                   cuboid=cub.clone(), cuboid_enabled=on.bool())
-        if self._params is None:
-            self._params = realised
-        else:
-            for key, value in realised.to_dict().items():
-                mine = getattr(self._params, key)
-                if mine is None:
-                    mine = torch.zeros((self.B,) + tuple(value.shape[1:]), dtype=value.dtype)
-                    setattr(self._params, key, mine)
-                mine[ids_t.long()] = value
-        self._has_reset = True
+        self._store_params(realised, ids_t)
 
     # ------------------------------------------------------------------- step
     def _check_command(self, command) -> tuple[torch.Tensor, torch.Tensor]:
@@ -969,35 +928,11 @@ class MPMSimulator3D:
         flux = command[..., 3].clamp(0.0, 1.0)
         return acc, flux
 
-    def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
-        """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
-
-        Args:
-            command: (B, num_spouts, 4): per spout the accelerations of
-                (x_X, x_Z, w_XY), clipped to ``spout_acceleration_bounds``, and
-                the out-flux, clipped to [0, 1]; held for the steps.
-            n_steps: control steps to take with this command.
-
-        Raises:
-            ValueError: wrong shape, dtype, or non-finite command.
-            SimulationDiverged: a scene diverged, when ``on_divergence="raise"``.
-        """
-        if not self._has_reset:
-            raise RuntimeError("call reset() before step()")
-        if not isinstance(n_steps, int) or isinstance(n_steps, bool) or n_steps < 1:
-            raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
-        acc, flux = self._check_command(command)
+    def _write_command(self, command: tuple[torch.Tensor, torch.Tensor]) -> None:
+        acc, flux = command
         if self.S:
             self.sp_cmd.from_torch(acc.contiguous())
             self.sp_flux.from_torch(flux.contiguous())
-        if self.layout == "owned":
-            self._step_owned(n_steps, self.n_substeps, self.dt)
-        else:
-            self._step_atomic(n_steps, self.n_substeps, self.dt)
-        self._check_divergence()
-
-    def _check_divergence(self):
-        raise_if_diverged(self, DIVERGENCE_REASONS)
 
     def scene_parameters(self, b: int) -> dict:
         """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""
@@ -1094,13 +1029,6 @@ class MPMSimulator3D:
     def particle_J(self) -> torch.Tensor:
         """(B, P) volume ratio J of every particle slot."""
         return self.J.to_torch()
-
-    @property
-    def params(self) -> SceneParams3D:
-        """The parameters in force per scene, with realised initial layouts."""
-        if self._params is None:
-            raise RuntimeError("call reset() first")
-        return self._params
 
     def render(self, scene: int = 0, size: int = 480, view: str = "front"):
         """An (H, W, 3) uint8 frame of one scene (see :mod:`torchrl_fluid.sim.render3d`)."""

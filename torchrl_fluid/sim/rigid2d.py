@@ -3,10 +3,11 @@
 A mixin of both 2D solvers (:class:`~torchrl_fluid.sim.mpm2d.MPMSimulator2D`
 and :class:`~torchrl_fluid.sim.sph2d.SPHSimulator2D`), so each solver module
 holds only its fluid, and a spoon command and a ball contact mean the same on
-both. The host class provides the fields ``s_pose, s_vel, s_cmd,
-s_shape, s_aabb`` (spoon), ``bx, bv, btheta, bomega, br, bmass, bactive,
-bcontact`` (balls), ``diverged``, and ``N, dx, wall_lo, wall_hi, speed_limit,
-cfg, _vel_lo, _vel_hi, _pos_lo, _pos_hi``.
+both. Its fields (``s_pose, s_vel, s_cmd, s_shape, s_aabb`` for the spoon,
+``bx, bv, btheta, bomega, br, bmass, bactive, bcontact`` for the balls,
+``diverged``) and ``N, dx, wall_lo, wall_hi, cfg, _vel_lo, _vel_hi, _pos_lo,
+_pos_hi`` come from :class:`~torchrl_fluid.sim.scene2d.Scenes2D`; the solver
+sets ``speed_limit``.
 """
 import taichi as ti
 
@@ -40,7 +41,7 @@ def _rotate(v, c, s):
 
 @ti.data_oriented
 class RigidBodies2D:
-    """Spoon and ball funcs shared by the SPH simulator's kernels (one scene ``b`` per call)."""
+    """Spoon and ball funcs shared by both 2D solvers' kernels (one scene ``b`` per call)."""
 
     # ------------------------------------------------------------ spoon geometry
     @ti.func
@@ -138,6 +139,40 @@ class RigidBodies2D:
         self.s_pose[b] = pose
         self.s_vel[b] = vel
         self._update_spoon_aabb(b)
+
+    @ti.func
+    def _push_out_of_bodies(self, b, x, v):
+        """(x, v) of a fluid point moved out of any ball or the spoon it ended inside.
+
+        The point goes to the body's surface and loses its velocity into the
+        body (relative to the body's surface velocity; a disc's spin moves its
+        surface tangentially, so only the ball's linear velocity counts), so
+        no fluid leaks through a body whatever the solver.
+        """
+        xo = x
+        vo = v
+        for k in range(self.N):
+            if self.bactive[b, k] == 1:
+                d = xo - self.bx[b, k]
+                r = self.br[b, k]
+                d2 = d.norm_sqr()
+                if d2 < r * r:
+                    dist = ti.sqrt(d2)
+                    nrm = ti.Vector([0.0, 1.0])
+                    if dist > 1e-9:
+                        nrm = d / dist
+                    xo = self.bx[b, k] + nrm * r
+                    vn = (vo - self.bv[b, k]).dot(nrm)
+                    if vn < 0.0:
+                        vo -= vn * nrm
+        if self._in_spoon_aabb(b, xo):
+            phi, nrm = self._spoon_sdf(b, xo)
+            if phi < 0.0:
+                xo -= phi * nrm
+                vn = (vo - self._spoon_point_velocity(b, xo)).dot(nrm)
+                if vn < 0.0:
+                    vo -= vn * nrm
+        return xo, vo
 
     @ti.func
     def _resolve_static_contact(self, b, k, nrm, pen, vs, kind: ti.template()):

@@ -44,23 +44,18 @@ sort and the bodies run one thread per scene.
 
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import dataclass
 
 import taichi as ti
 import torch
 
 from .params import SceneParams2D, VALID_RANGES
-from .runtime import ensure_taichi
-from .batching import raise_if_diverged, BatchedScenes, check_command
-from .spoon import balls_in_spoon
-from .state import SimState2D, SimulationDiverged
 from . import layout as _layout
 from . import sph_boundary as _bnd
 from .sph_kernels import cubic_dw, cubic_w
-from .rigid2d import RigidBodies2D, _cross, _is_finite, _perp, _rotate
-from .mpm2d import TABLE9_ACCELERATION_BOUNDS, TABLE9_POSITION_BOUNDS, TABLE9_VELOCITY_BOUNDS
+from .rigid2d import _cross, _is_finite, _perp, _rotate
+from .scene2d import Scene2DConfig, Scenes2D, need
 
-RESOLUTION_RANGE = (32, 1024)
 MAX_NEIGHBOURS = 48  # per water particle; ~13 at rest, ~26 at twice the rest density (divergence)
 _SCENE_STRIDE = 512  # loop iterations per scene in per-scene loops (spreads scenes over CPU threads)
 EOS_EXPONENT = 7.0
@@ -77,71 +72,39 @@ SPH_DIVERGENCE_REASONS = {
 
 
 @dataclass
-class SPH2DConfig:
+class SPH2DConfig(Scene2DConfig):
     """What fixes a 2D SPH simulator's fields and kernels (all else is per-scene, see SceneParams2D).
 
-    Attributes:
+    Attributes (beside :class:`~torchrl_fluid.sim.scene2d.Scene2DConfig`'s):
         resolution: cells per side of the unit tank, as for MPM: the particle
             spacing is ``1 / (2 resolution)`` (the same lattice, so the same
             particle count, as MPM at this resolution), the smoothing length
             one spacing, and the neighbour grid and ``grid_velocity`` have
             ``resolution`` cells per side. 216 gives the paper's ~54K particles.
-        batch_size, max_balls, water_depth, control_dt: as for MPM.
         particles_per_cell: fixed at 2 (the kernel support is one cell).
         cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(max_stiffness)``.
-        max_stiffness, max_gravity, max_viscosity: the largest values a scene
-            may use; the substep count is sized for them.
+        max_viscosity: the largest viscosity a scene may use; the substep
+            count is sized for it, as for ``max_stiffness`` and ``max_gravity``.
         viscosity, vorticity: defaults for scenes whose SceneParams2D leave
             ``viscosity`` / ``vorticity`` at None.
         artificial_viscosity: alpha of the viscosity floor ``alpha h c / 8``
             added to every scene's viscosity (keeps WCSPH stable at nu = 0).
         boundary_layers: boundary-particle layers per surface.
-        spoon_*_bounds, restitution, friction, arch, on_divergence,
-        boundary_cells: as for MPM (``boundary_cells`` places the tank's faces
-            where MPM has them, see :func:`layout.tank_walls`).
     """
 
-    resolution: int = 128
-    batch_size: int = 1
-    max_balls: int = 6
-    water_depth: float = 0.3
-    particles_per_cell: int = 2
-    control_dt: float = 0.012
     cfl: float = 0.4
-    max_stiffness: float = 1000.0
-    max_gravity: float = 100.0
     max_viscosity: float = 0.02
     viscosity: float = 0.004
     vorticity: float = 0.0
     artificial_viscosity: float = 0.05
     boundary_layers: int = 2
-    spoon_position_bounds: tuple = TABLE9_POSITION_BOUNDS
-    spoon_velocity_bounds: tuple = TABLE9_VELOCITY_BOUNDS
-    spoon_acceleration_bounds: tuple = TABLE9_ACCELERATION_BOUNDS
-    restitution: float = 0.1
-    friction: float = 0.5
-    arch: str = "cpu"
-    on_divergence: str = "raise"
-    boundary_cells: int = 3
+
+    resolution_hint = "216 gives ~54K particles"
 
     def validate(self) -> "SPH2DConfig":
-        def need(cond, msg):
-            if not cond:
-                raise ValueError(msg)
-
-        lo, hi = RESOLUTION_RANGE
-        need(isinstance(self.resolution, int) and lo <= self.resolution <= hi,
-             f"resolution must be an int in [{lo}, {hi}] (216 gives ~54K particles); got {self.resolution!r}")
-        need(isinstance(self.batch_size, int) and self.batch_size >= 1, f"batch_size must be an int >= 1; got {self.batch_size!r}")
-        need(isinstance(self.max_balls, int) and 0 <= self.max_balls <= 32, f"max_balls must be an int in [0, 32]; got {self.max_balls!r}")
-        need(0.0 <= self.water_depth <= 0.8, f"water_depth must lie in [0, 0.8] (0 is an empty tank); got {self.water_depth}")
+        super().validate()
         need(self.particles_per_cell == 2, f"particles_per_cell must be 2 for SPH (kernel support = one cell); got {self.particles_per_cell!r}")
-        need(0.0 < self.control_dt <= 0.1, f"control_dt must lie in (0, 0.1] seconds; got {self.control_dt}")
         need(0.05 <= self.cfl <= 0.8, f"cfl must lie in [0.05, 0.8]; got {self.cfl}")
-        s_lo, s_hi = VALID_RANGES["stiffness"]
-        need(s_lo <= self.max_stiffness <= s_hi, f"max_stiffness must lie in [{s_lo}, {s_hi}]; got {self.max_stiffness}")
-        g_lo, g_hi = VALID_RANGES["gravity"]
-        need(0.0 < self.max_gravity <= g_hi, f"max_gravity must lie in (0, {g_hi}]; got {self.max_gravity}")
         v_lo, v_hi = VALID_RANGES["viscosity"]
         need(v_lo <= self.max_viscosity <= v_hi, f"max_viscosity must lie in [{v_lo}, {v_hi}]; got {self.max_viscosity}")
         need(v_lo <= self.viscosity <= self.max_viscosity, f"viscosity must lie in [0, max_viscosity={self.max_viscosity}]; got {self.viscosity}")
@@ -150,31 +113,12 @@ class SPH2DConfig:
         need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
         need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
              f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
-        for name in ("spoon_position_bounds", "spoon_velocity_bounds", "spoon_acceleration_bounds"):
-            b = getattr(self, name)
-            ok = len(b) == 2 and all(len(x) == 3 for x in b) and all(l <= h for l, h in zip(*b))
-            need(ok, f"{name} must be ((lo_x, lo_y, lo_angle), (hi_x, hi_y, hi_angle)) with lo <= hi; got {b!r}")
-        need(0.0 <= self.restitution <= 1.0, f"restitution must lie in [0, 1]; got {self.restitution}")
-        need(0.0 <= self.friction <= 2.0, f"friction must lie in [0, 2]; got {self.friction}")
-        need(self.on_divergence in ("raise", "flag"), f"on_divergence must be 'raise' or 'flag'; got {self.on_divergence!r}")
-        need(isinstance(self.boundary_cells, int) and 2 <= self.boundary_cells <= 8,
-             f"boundary_cells must be an int in [2, 8]; got {self.boundary_cells!r}")
         return self
-
-    @property
-    def dx(self) -> float:
-        return 1.0 / self.resolution
 
     @property
     def spacing(self) -> float:
         """Particle spacing = smoothing length h."""
         return 1.0 / (self.resolution * self.particles_per_cell)
-
-    @property
-    def reference_speed(self) -> float:
-        """Largest material speed the time step allows for: the spoon's bound plus free-fall headroom."""
-        vmax = max(abs(v) for v in self.spoon_velocity_bounds[0][:2] + self.spoon_velocity_bounds[1][:2])
-        return vmax + 2.0
 
     def effective_viscosity(self, viscosity: float, stiffness: float) -> float:
         """nu + alpha h c / 8: the kinematic viscosity the kernels apply."""
@@ -190,13 +134,10 @@ class SPH2DConfig:
         dt_visc = 0.125 * h * h / max(self.effective_viscosity(self.max_viscosity, self.max_stiffness), 1e-12)
         return max(1, math.ceil(self.control_dt / min(dt_sound, dt_force, dt_visc) - 1e-9))
 
-    @property
-    def substep_dt(self) -> float:
-        return self.control_dt / self.num_substeps
 
 
 @ti.data_oriented
-class SPHSimulator2D(RigidBodies2D, BatchedScenes):
+class SPHSimulator2D(Scenes2D):
     """B scenes of 2D WCSPH water, balls and a spoon, stepped together.
 
     Typical use::
@@ -211,28 +152,19 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         config: an :class:`SPH2DConfig` (or keyword overrides of it).
     """
 
+    divergence_reasons = SPH_DIVERGENCE_REASONS
+
     def __init__(self, config: SPH2DConfig | None = None, **overrides):
-        cfg = config if config is not None else SPH2DConfig()
-        if overrides:
-            cfg = SPH2DConfig(**{**asdict(cfg), **overrides})
-        self.cfg = cfg.validate()
-        self.runtime = ensure_taichi(cfg.arch)
-        n = cfg.resolution
-        self.B, self.N, self.n = cfg.batch_size, cfg.max_balls, n
-        self.dx = 1.0 / n
+        self._init_scenes(SPH2DConfig, config, overrides)
+        cfg = self.cfg
         self.h = cfg.spacing
         self.support = 2.0 * self.h
         self.rho0 = 1.0
-        self.wall_lo, self.wall_hi = _layout.tank_walls(cfg)
         self.p_mass = _bnd.particle_mass(self.h, self.rho0)
-        self.P = _layout.max_particles(cfg)
-        self.n_substeps = cfg.num_substeps
-        self.dt = cfg.substep_dt
         self.speed_limit = self.h / self.dt
         # resolution limits: a ball keeps a ring and a centre, a spoon a layer each side of its centre line
         self.min_thickness = 1.5 * self.h
         self.min_radius = 1.5 * self.h
-        self._nb = max(self.N, 1)
         L = cfg.boundary_layers
         self.gamma = _bnd.wall_calibration(self.h, L, self.rho0)
         walls = _bnd.wall_points(self.wall_lo, self.wall_hi, self.h, L)
@@ -242,16 +174,10 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         self.BALL0 = self.P + self.NW
         self.SP0 = self.BALL0 + self._nb * self.NBL
         self.T = self.SP0 + self.NS
-        self.nc = 2 * n  # neighbour cells per side, one smoothing length h wide
-        self._vel_lo = [float(v) for v in cfg.spoon_velocity_bounds[0]]
-        self._vel_hi = [float(v) for v in cfg.spoon_velocity_bounds[1]]
-        self._pos_lo = [float(v) for v in cfg.spoon_position_bounds[0]]
-        self._pos_hi = [float(v) for v in cfg.spoon_position_bounds[1]]
+        self.nc = 2 * self.n  # neighbour cells per side, one smoothing length h wide
         self._alloc()
         self._k_init_walls(walls.contiguous(), _bnd.psi_of(walls, self.h, self.rho0, self.gamma).contiguous())
         self._ball_cache: dict[float, tuple[torch.Tensor, torch.Tensor]] = {}
-        self._params: SceneParams2D | None = None
-        self._has_reset = False
 
     # ------------------------------------------------------------------ fields
     def _alloc(self):
@@ -276,33 +202,12 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         self.entries = ti.field(ti.i32, shape=(B, T))
         self.cell_start = ti.field(ti.i32, shape=(B, nc * nc + 1))
         self.cell_fill = ti.field(ti.i32, shape=(B, nc * nc))
-        self.n_part = ti.field(ti.i32, shape=B)
-        self.active = ti.field(ti.i32, shape=B)
-        self.diverged = ti.field(ti.i32, shape=B)
-        self.time = ti.field(ti.f64, shape=B)
-        self.gravity = ti.field(f32, shape=B)
         self.eos_b = ti.field(f32, shape=B)  # Tait constant stiffness / 7
         self.nu = ti.field(f32, shape=B)  # effective kinematic viscosity
         self.vort_eps = ti.field(f32, shape=B)
-        # balls
-        self.bx = ti.Vector.field(2, f32, shape=(B, Nb))
-        self.bv = ti.Vector.field(2, f32, shape=(B, Nb))
-        self.btheta = ti.field(f32, shape=(B, Nb))
-        self.bomega = ti.field(f32, shape=(B, Nb))
-        self.br = ti.field(f32, shape=(B, Nb))
-        self.bmass = ti.field(f32, shape=(B, Nb))
-        self.bactive = ti.field(ti.i32, shape=(B, Nb))
-        self.bcount = ti.field(ti.i32, shape=(B, Nb))
-        self.bimpulse = ti.Vector.field(2, f32, shape=(B, Nb))
-        self.bcontact = ti.field(ti.i32, shape=(B, Nb, 3))
-        # spoon
-        self.s_pose = ti.Vector.field(3, f32, shape=B)
-        self.s_vel = ti.Vector.field(3, f32, shape=B)
-        self.s_cmd = ti.Vector.field(3, f32, shape=B)
-        self.s_shape = ti.Vector.field(5, f32, shape=B)
-        self.s_aabb = ti.Vector.field(4, f32, shape=B)
-        self.s_count = ti.field(ti.i32, shape=B)
-        self.s_impulse = ti.Vector.field(3, f32, shape=B)
+        self.bcount = ti.field(ti.i32, shape=(B, Nb))  # boundary particles per ball
+        self.s_count = ti.field(ti.i32, shape=B)  # boundary particles of the spoon
+        self._alloc_bodies()  # balls, spoon, per-scene bookkeeping (scene2d.Scenes2D)
 
     @ti.kernel
     def _k_init_walls(self, pts: ti.types.ndarray(dtype=ti.f32, ndim=2), psi: ti.types.ndarray(dtype=ti.f32, ndim=1)):
@@ -551,28 +456,7 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
                 xn = xp + dt * v
                 # safeguard: nothing ends inside a body (the boundary particles keep water out
                 # at rest; this catches fast impacts), and nothing leaves the tank
-                for k in range(self.N):
-                    if self.bactive[b, k] == 1:
-                        d = xn - self.bx[b, k]
-                        r = self.br[b, k]
-                        d2 = d.norm_sqr()
-                        if d2 < r * r:
-                            dist = ti.sqrt(d2)
-                            nrm = ti.Vector([0.0, 1.0])
-                            if dist > 1e-9:
-                                nrm = d / dist
-                            xn = self.bx[b, k] + nrm * r
-                            vb = self.bv[b, k] + self.bomega[b, k] * _perp(nrm * r)
-                            vn = (v - vb).dot(nrm)
-                            if vn < 0.0:
-                                v -= vn * nrm
-                if self._in_spoon_aabb(b, xn):
-                    phi, nrm = self._spoon_sdf(b, xn)
-                    if phi < 0.0:
-                        xn -= phi * nrm
-                        vn = (v - self._spoon_point_velocity(b, xn)).dot(nrm)
-                        if vn < 0.0:
-                            v -= vn * nrm
+                xn, v = self._push_out_of_bodies(b, xn, v)
                 for a in ti.static(range(2)):
                     if xn[a] < self.wall_lo:
                         xn[a] = self.wall_lo
@@ -623,11 +507,7 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
     def _k_begin(self):
         for b in range(self.B):
             if self.active[b] == 1:
-                self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
-                for k in range(self._nb):
-                    self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
-                    for c in ti.static(range(3)):
-                        self.bcontact[b, k, c] = 0
+                self._begin_control_step(b)
 
     @ti.kernel
     def _k_substep(self, dt: ti.f32):
@@ -636,12 +516,6 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         self._density()
         self._forces(dt)
         self._integrate(dt)
-
-    def _substeps(self, n_ctrl: int):
-        for _ in range(n_ctrl):
-            self._k_begin()
-            for _ in range(self.n_substeps):
-                self._k_substep(self.dt)
 
     # ------------------------------------------------------------------ reset
     @ti.kernel
@@ -692,33 +566,13 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
                     self.psi[b, slot] = spsi[q, jj]
         for q in range(ids.shape[0]):
             b = ids[q]
-            self.n_part[b] = npart[q]
-            self.gravity[b] = scal[q, 0]
             self.eos_b[b] = scal[q, 1]
             self.nu[b] = scal[q, 2]
             self.vort_eps[b] = scal[q, 3]
-            self.time[b] = 0.0
-            self.active[b] = 1
-            self.diverged[b] = 0
             for k in range(self._nb):
-                self.bx[b, k] = ti.Vector([balls[q, k, 0], balls[q, k, 1]])
-                self.br[b, k] = balls[q, k, 2]
-                self.bmass[b, k] = balls[q, k, 3]
-                self.bactive[b, k] = ti.cast(balls[q, k, 4], ti.i32)
                 self.bcount[b, k] = bcnt[q, k]
-                self.bv[b, k] = ti.Vector([0.0, 0.0])
-                self.btheta[b, k] = 0.0
-                self.bomega[b, k] = 0.0
-                self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
-                for c in ti.static(range(3)):
-                    self.bcontact[b, k, c] = 0
-            self.s_pose[b] = ti.Vector([spoon[q, 0], spoon[q, 1], spoon[q, 2]])
-            self.s_vel[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.s_cmd[b] = ti.Vector([0.0, 0.0, 0.0])
-            self.s_shape[b] = ti.Vector([spoon[q, 3], spoon[q, 4], spoon[q, 5], spoon[q, 6], spoon[q, 7]])
             self.s_count[b] = scnt[q]
-            self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
-            self._update_spoon_aabb(b)
+            self._reset_bodies(b, q, npart, scal[q, 0], balls, spoon)
 
     def _ball_samples(self, radius: float):
         key = round(float(radius), 7)
@@ -763,23 +617,9 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         x[..., 1] = torch.where(valid, x[..., 1] - shrink, x[..., 1])
         return x
 
-    def reset(self, params: SceneParams2D | None = None, env_ids=None, generator: torch.Generator | None = None) -> None:
-        """Re-initialise some scenes (all by default) with new parameters and layouts.
-
-        Args:
-            params: parameters for the scenes being reset (first dim = their
-                number); ``None`` uses :meth:`SceneParams2D.default`. Its
-                optional ``viscosity`` / ``vorticity`` default to the config's.
-            env_ids: which scenes: ``None`` (all), a bool mask of shape (B,)
-                or a 1-D tensor/list of indices.
-            generator: torch Generator for the drawn ball layout.
-
-        The scenes not named keep their whole state untouched.
-        """
-        ids = self._reset_ids(env_ids)
-        if len(ids) == 0:
-            return
-        params = self._checked_params(params, len(ids))
+    def _checked_params(self, params, n: int) -> SceneParams2D:
+        """As for MPM, with ``viscosity`` / ``vorticity`` filled from the config where None."""
+        params = super()._checked_params(params, n)
         if params.viscosity is None:
             params.viscosity = torch.full((params.n,), float(self.cfg.viscosity))
         if params.vorticity is None:
@@ -789,65 +629,30 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
                 f"viscosity must be <= the simulator's max_viscosity={self.cfg.max_viscosity} (its time step is sized "
                 f"for it); got {params.viscosity.max().item():.4g}. Build the simulator with a larger max_viscosity."
             )
-        init = _layout.initial_layout(self.cfg, params, self.P, generator=generator)
+        return params
+
+    def _reset_scenes(self, ids: torch.Tensor, params: SceneParams2D, init) -> None:
         xp = self._hydrostatic(init.particles, init.num_particles, params)
         nu = params.viscosity + self.cfg.artificial_viscosity * self.h * params.stiffness.sqrt() / 8.0
         scal = torch.stack([params.gravity, params.stiffness / EOS_EXPONENT, nu, params.vorticity], -1).float().contiguous()
         bl, bpsi, bcnt, sl, spsi, scnt = self._boundary_samples(params, init)
-        ids_t = torch.as_tensor(ids, dtype=torch.int32)
         self._k_reset(
-            ids_t, xp.contiguous(), init.num_particles.int().contiguous(), scal, init.balls.contiguous(),
+            ids, xp.contiguous(), init.num_particles.int().contiguous(), scal, init.balls.contiguous(),
             init.spoon.contiguous(), bl.contiguous(), bpsi.contiguous(), bcnt.contiguous(), sl.contiguous(),
             spsi.contiguous(), scnt.contiguous(),
         )
-        realised = params.replace(ball_position=init.balls[:, : self.N, :2].clone(), spoon_pose=init.spoon[:, :3].clone())
-        self._store_params(realised, ids_t)
 
     # ------------------------------------------------------------------- step
-    def _check_command(self, command) -> torch.Tensor:
-        return check_command(command, self.B, self.cfg.spoon_acceleration_bounds)
+    def _advance(self, n_steps: int) -> None:
+        for _ in range(n_steps):
+            self._k_begin()
+            for _ in range(self.n_substeps):
+                self._k_substep(self.dt)
 
-    def step(self, command: torch.Tensor, n_steps: int = 1) -> None:
-        """Advance every live scene by ``n_steps`` control steps of ``control_dt`` seconds.
-
-        Args:
-            command: (B, 3) spoon acceleration (x, y, angle), clipped to
-                ``spoon_acceleration_bounds``; held for the steps.
-            n_steps: control steps to take with this command.
-
-        Raises:
-            ValueError: wrong shape, dtype, or non-finite command.
-            SimulationDiverged: a scene went non-finite or ran away, when
-                ``on_divergence="raise"``.
-        """
-        if not self._has_reset:
-            raise RuntimeError("call reset() before step()")
-        if not isinstance(n_steps, int) or n_steps < 1:
-            raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
-        cmd = self._check_command(command)
-        self.s_cmd.from_torch(cmd)
-        self._substeps(n_steps)
-        self._check_divergence()
-
-    def _check_divergence(self):
-        raise_if_diverged(self, SPH_DIVERGENCE_REASONS)
-
-    def scene_parameters(self, b: int) -> dict:
-        """The physical parameters of scene ``b`` as plain numbers (for logs and errors)."""
+    def _solver_parameters(self, b: int) -> dict:
         p = self._params
-        nb = int(p.num_balls[b])
-        return {
-            "solver": "sph",
-            "resolution": self.n,
-            "gravity": float(p.gravity[b]),
-            "stiffness": float(p.stiffness[b]),
-            "viscosity": float(p.viscosity[b]),
-            "vorticity": float(p.vorticity[b]),
-            "num_balls": nb,
-            "density_ratio": [round(float(x), 4) for x in p.density_ratio[b, :nb]],
-            "ball_radius": [round(float(x), 4) for x in p.ball_radius[b, :nb]],
-            "spoon_shape": [round(float(x), 4) for x in p.spoon_shape[b]],
-        }
+        return {"solver": "sph", **super()._solver_parameters(b),
+                "viscosity": float(p.viscosity[b]), "vorticity": float(p.vorticity[b])}
 
     # ------------------------------------------------------------------- state
     @ti.kernel
@@ -891,45 +696,11 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
         self._k_export_grid(out)
         return out
 
-    def state(self, grid: bool = True) -> SimState2D:
-        """Everything observable, as torch tensors on CPU (see SimState2D)."""
-        if not self._has_reset:
-            raise RuntimeError("call reset() before state()")
-        N = self.N
-        bx = self.bx.to_torch()[:, :N]
-        bv = self.bv.to_torch()[:, :N]
-        balls = torch.cat([bx, self.btheta.to_torch()[:, :N, None], bv, self.bomega.to_torch()[:, :N, None]], -1)
-        mask = self.bactive.to_torch()[:, :N] == 1
-        spoon = torch.cat([self.s_pose.to_torch(), self.s_vel.to_torch()], -1)
-        shape = self.s_shape.to_torch()
-        diverged = self.diverged.to_torch() != 0
-        s_imp = self.s_impulse.to_torch() / self.cfg.control_dt
-        b_imp = self.bimpulse.to_torch()[:, :N] / self.cfg.control_dt
-        contacts = self.bcontact.to_torch()[:, :N] == 1
-        radius = self.br.to_torch()[:, :N]
-        in_spoon = balls_in_spoon(bx, spoon[:, :3], shape, radius) & mask
+    def _fluid_mass(self) -> torch.Tensor:
+        """Mass of the water inside the tank's walls (SPH particles carry a fixed mass each)."""
         x, _, live = self.particles()
         inside = ((x >= self.wall_lo - 1e-5) & (x <= self.wall_hi + 1e-5)).all(-1) & live
-        state = SimState2D(
-            balls=balls * mask[..., None],
-            ball_mask=mask,
-            ball_radius=radius * mask,
-            spoon=spoon,
-            spoon_shape=shape,
-            spoon_force=s_imp[:, :2],
-            spoon_torque=s_imp[:, 2],
-            ball_fluid_force=b_imp * mask[..., None],
-            in_spoon=in_spoon,
-            contacts=contacts & mask[..., None],
-            fluid_mass=inside.sum(-1).float() * self.p_mass,
-            particle_count=self.n_part.to_torch().long(),
-            time=self.time.to_torch().float(),
-            diverged=diverged,
-            grid_velocity=self.grid_velocity() if grid else None,
-        )
-        if diverged.any():
-            state = state.sanitized(diverged)
-        return state
+        return inside.sum(-1).float() * self.p_mass
 
     def particles(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Water particle positions (B, P, 2), velocities (B, P, 2) and a (B, P) mask of the live ones."""
@@ -944,20 +715,3 @@ class SPHSimulator2D(RigidBodies2D, BatchedScenes):
     def boundary_particles(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Positions (B, K, 2) of the boundary particles (walls, balls, spoon) and a (B, K) mask of the live ones."""
         return self.pos.to_torch()[:, self.P :], self.live.to_torch()[:, self.P :] == 1
-
-    def pool_box(self) -> tuple[float, float, float, float]:
-        """(x0, x1, y0, y1) of the initial pool (the same as MPM's at the same resolution)."""
-        return _layout.pool_box(self.cfg)
-
-    @property
-    def params(self) -> SceneParams2D:
-        """The parameters in force per scene, with realised initial layouts."""
-        if self._params is None:
-            raise RuntimeError("call reset() first")
-        return self._params
-
-    def render(self, scene: int = 0, size: int = 384):
-        """An (H, W, 3) uint8 frame of one scene: water, balls (a colour each) and spoon."""
-        from .render2d import render_scene
-
-        return render_scene(self, scene, size=size)
