@@ -1,7 +1,15 @@
 """Measurements on simulator state used by several tests (physics checked against laws, not itself)."""
 import torch
 
+from torchrl_fluid.sim import SceneParams2D
 from torchrl_fluid.sim.spoon import spoon_sdf
+
+SPH_CFG = dict(resolution=32, batch_size=3, max_balls=3)  # the SPH simulator of the interface tests
+
+
+def sph_params(n=3, **kw):
+    """Scene parameters for SPH_CFG: 2 balls of 3 slots, lighter than water."""
+    return SceneParams2D.default(n, max_balls=3, num_balls=2, density_ratio=0.8, **kw)
 
 
 def water_particles(sim, scene):

@@ -1,8 +1,16 @@
-"""Batched interface of the 2D simulator: resets, determinism, layouts, divergence, bad input."""
+"""Batched interface of the 2D simulators: resets, determinism, divergence, bad input, clipping.
+
+The tests that take ``solver`` are the contract both 2D solvers keep (``MPMSimulator2D`` and the
+drop-in ``SPHSimulator2D``, whose own tests are in ``test_sph_interface.py``); the rest are MPM's."""
+from dataclasses import dataclass
+from typing import Callable
+
 import pytest
 import torch
 
-from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, SimulationDiverged
+from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, SimulationDiverged, SPH2DConfig, SPHSimulator2D
+
+from .helpers import SPH_CFG, sph_params
 
 CFG = dict(resolution=64, batch_size=3, max_balls=4)
 
@@ -17,10 +25,27 @@ def params(n=3, **kw):
     return p
 
 
+@dataclass
+class Solver:
+    """One 2D solver under the shared contract: its simulator, its scene parameters, its particle velocities."""
+
+    sim: object
+    params: Callable
+    velocity: Callable  # the Taichi field of the water's particle velocities
+
+
+@pytest.fixture(scope="module", params=["mpm", "sph"])
+def solver(request, sim):
+    if request.param == "mpm":
+        return Solver(sim, params, lambda s: s.v)
+    return Solver(SPHSimulator2D(SPH2DConfig(**SPH_CFG)), sph_params, lambda s: s.vel)
+
+
 def snapshot(sim):
     x, v, _ = sim.particles()
     st = sim.state()
-    return {"x": x, "v": v, "J": sim.particle_J(), **st.to_dict()}
+    extra = {"J": sim.particle_J()} if hasattr(sim, "particle_J") else {"rho": sim.particle_density()}
+    return {"x": x, "v": v, **extra, **st.to_dict()}
 
 
 def assert_same(a, b, rows=slice(None)):
@@ -47,25 +72,27 @@ def test_state_shapes_and_types(sim):
     assert st.grid_velocity[:, :, 40:, :].abs().max() == 0  # above the pool (y > 0.6) is dry
 
 
-def test_same_seed_same_rollout_other_seed_other_rollout(sim):
+def test_same_seed_same_rollout_other_seed_other_rollout(solver):
+    sim = solver.sim
     runs = []
     for seed in (0, 0, 1):
-        sim.reset(params(), generator=torch.Generator().manual_seed(seed))
+        sim.reset(solver.params(), generator=torch.Generator().manual_seed(seed))
         g = torch.Generator().manual_seed(5)
-        for _ in range(10):
+        for _ in range(6):
             sim.step(commands(g))
         runs.append(snapshot(sim))
     assert_same(runs[0], runs[1])
     assert not torch.equal(runs[0]["balls"], runs[2]["balls"])
 
 
-def test_partial_reset_changes_only_flagged_scenes(sim):
-    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+def test_partial_reset_changes_only_flagged_scenes(solver):
+    sim = solver.sim
+    sim.reset(solver.params(), generator=torch.Generator().manual_seed(0))
     g = torch.Generator().manual_seed(3)
-    for _ in range(5):
+    for _ in range(4):
         sim.step(commands(g))
     before = snapshot(sim)
-    new = params(1, gravity=20.0)
+    new = solver.params(1, gravity=20.0)
     sim.reset(new, env_ids=torch.tensor([False, True, False]), generator=torch.Generator().manual_seed(9))
     after = snapshot(sim)
     assert_same(before, after, rows=[0, 2])
@@ -121,28 +148,33 @@ def test_owned_and_atomic_layouts_agree():
     torch.testing.assert_close(out[0].fluid_mass, out[1].fluid_mass, rtol=1e-4, atol=0)
 
 
-def test_divergence_raises_naming_the_scene(sim):
-    sim.reset(params(), generator=torch.Generator().manual_seed(0))
-    sim.v[1, 0] = [float("nan"), 0.0]  # poison one particle of scene 1
+def test_divergence_raises_naming_the_scene(solver):
+    sim = solver.sim
+    sim.reset(solver.params(), generator=torch.Generator().manual_seed(0))
+    solver.velocity(sim)[1, 0] = [float("nan"), 0.0]  # poison one particle of scene 1
     with pytest.raises(SimulationDiverged, match=r"scene 1 diverged: .*gravity"):
         sim.step(torch.zeros(3, 3))
 
 
-def test_divergence_flag_freezes_only_that_scene():
-    s = MPMSimulator2D(MPM2DConfig(**CFG, on_divergence="flag"))
-    s.reset(params(), generator=torch.Generator().manual_seed(0))
-    s.v[2, 5] = [1e9, 0.0]  # a runaway particle in scene 2
-    s.step(torch.zeros(3, 3))
-    s.step(torch.zeros(3, 3))
-    st = s.state()
-    assert st.diverged.tolist() == [False, False, True]
-    for v in st.to_dict().values():
-        if v.is_floating_point():
-            assert torch.isfinite(v).all()
-    assert st.time[0] > st.time[2]  # the flagged scene stopped, the others went on
-    s.reset(params(1), env_ids=[2])
-    s.step(torch.zeros(3, 3))
-    assert not s.state().diverged.any()
+def test_divergence_flag_freezes_only_that_scene(solver):
+    sim = solver.sim
+    sim.cfg.on_divergence = "flag"  # read at every step; sharing the simulator saves a compile
+    try:
+        sim.reset(solver.params(), generator=torch.Generator().manual_seed(0))
+        solver.velocity(sim)[2, 5] = [1e9, 0.0]  # a runaway particle in scene 2
+        sim.step(torch.zeros(3, 3))
+        sim.step(torch.zeros(3, 3))
+        st = sim.state()
+        assert st.diverged.tolist() == [False, False, True]
+        for v in st.to_dict().values():
+            if v.is_floating_point():
+                assert torch.isfinite(v).all()
+        assert st.time[0] > st.time[2]  # the flagged scene stopped, the others went on
+        sim.reset(solver.params(1), env_ids=[2])
+        sim.step(torch.zeros(3, 3))
+        assert not sim.state().diverged.any()
+    finally:
+        sim.cfg.on_divergence = "raise"
 
 
 @pytest.mark.parametrize(
@@ -182,14 +214,15 @@ def test_bad_parameters_raise_clear_errors(sim, field, value, match):
         ([[0.0] * 3] * 3, "torch.Tensor"),
     ],
 )
-def test_bad_commands_raise_clear_errors(sim, command, match):
-    sim.reset(params())
+def test_bad_commands_raise_clear_errors(solver, command, match):
+    solver.sim.reset(solver.params())
     with pytest.raises(ValueError, match=match):
-        sim.step(command)
+        solver.sim.step(command)
 
 
-def test_commands_are_clipped_to_table9_bounds(sim):
-    sim.reset(params())
+def test_commands_are_clipped_to_table9_bounds(solver):
+    sim = solver.sim
+    sim.reset(solver.params())
     p0 = sim.state(grid=False).spoon.clone()
     sim.step(torch.tensor([[1e6, 0.0, 0.0]] * 3))
     p1 = sim.state(grid=False).spoon
@@ -215,19 +248,21 @@ def test_bad_config_raises(kw, match):
         MPMSimulator2D(MPM2DConfig(**kw))
 
 
-def test_bad_env_ids(sim):
-    sim.reset(params())
+def test_bad_env_ids(solver):
+    sim = solver.sim
+    sim.reset(solver.params())
     with pytest.raises(ValueError, match=r"env_ids must lie in \[0, 2\]"):
-        sim.reset(params(1), env_ids=[5])
+        sim.reset(solver.params(1), env_ids=[5])
     with pytest.raises(ValueError, match="3 entries"):
-        sim.reset(params(1), env_ids=torch.tensor([True, False]))
+        sim.reset(solver.params(1), env_ids=torch.tensor([True, False]))
     with pytest.raises(ValueError, match="params describe 3 scenes but 1"):
-        sim.reset(params(3), env_ids=[0])
+        sim.reset(solver.params(3), env_ids=[0])
 
 
 @pytest.mark.parametrize("n_steps", [0, -1, 1.5, True])
-def test_bad_n_steps_raise_and_leave_the_scenes_untouched(sim, n_steps):
-    sim.reset(params(), generator=torch.Generator().manual_seed(0))
+def test_bad_n_steps_raise_and_leave_the_scenes_untouched(solver, n_steps):
+    sim = solver.sim
+    sim.reset(solver.params(), generator=torch.Generator().manual_seed(0))
     before = snapshot(sim)
     with pytest.raises(ValueError, match=r"n_steps must be an int >= 1; got"):
         sim.step(torch.zeros(3, 3), n_steps=n_steps)

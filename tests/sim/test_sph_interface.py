@@ -1,39 +1,20 @@
-"""Batched interface of the 2D SPH simulator: the MPM solver's contract, resets, determinism, bad input."""
+"""Batched interface of the 2D SPH simulator beyond the contract it shares with MPM (test_interface.py):
+the state and lattice, SPH's own parameters and config, bad input."""
 import pytest
 import torch
 
-from torchrl_fluid.sim import (
-    MPM2DConfig, SceneParams2D, SimulationDiverged, SPH2DConfig, SPHSimulator2D,
-)
+from torchrl_fluid.sim import MPM2DConfig, SceneParams2D, SPH2DConfig, SPHSimulator2D
 from torchrl_fluid.sim import layout
 from torchrl_fluid.sim.observation import resample_velocity
 from torchrl_fluid.sim.sph_boundary import wall_calibration, particle_mass
 from torchrl_fluid.sim.sph_kernels import lattice_sum
 
-CFG = dict(resolution=32, batch_size=3, max_balls=3)
+from .helpers import SPH_CFG, sph_params as params
 
 
 @pytest.fixture(scope="module")
 def sim():
-    return SPHSimulator2D(SPH2DConfig(**CFG))
-
-
-def params(n=3, **kw):
-    return SceneParams2D.default(n, max_balls=3, num_balls=2, density_ratio=0.8, **kw)
-
-
-def snapshot(sim):
-    x, v, _ = sim.particles()
-    return {"x": x, "v": v, "rho": sim.particle_density(), **sim.state().to_dict()}
-
-
-def assert_same(a, b, rows=slice(None)):
-    for k in a:
-        assert torch.equal(a[k][rows], b[k][rows]), k
-
-
-def commands(gen, B=3):
-    return (torch.rand(B, 3, generator=gen) * 2 - 1) * torch.tensor([50.0, 50.0, 150.0])
+    return SPHSimulator2D(SPH2DConfig(**SPH_CFG))
 
 
 def test_state_matches_the_mpm_contract(sim):
@@ -83,34 +64,18 @@ def test_kernel_calibration_reads_rest_density_on_the_lattice():
     assert 0.7 < gamma < 1.0  # Akinci's volumes over-count a flat two-layer wall by a few percent
 
 
-def test_same_seed_same_rollout_other_seed_other_rollout(sim):
-    runs = []
-    for seed in (0, 0, 1):
-        sim.reset(params(), generator=torch.Generator().manual_seed(seed))
-        g = torch.Generator().manual_seed(5)
-        for _ in range(4):
-            sim.step(commands(g))
-        runs.append(snapshot(sim))
-    assert_same(runs[0], runs[1])
-    assert not torch.equal(runs[0]["balls"], runs[2]["balls"])
-
-
-def test_partial_reset_changes_only_flagged_scenes(sim):
+def test_a_partial_reset_sets_the_scene_viscosity(sim):
+    """SPH's own per-scene parameters follow a partial reset (the rest of the reset contract is in
+    test_interface.py, shared with MPM)."""
     sim.reset(params(), generator=torch.Generator().manual_seed(0))
-    g = torch.Generator().manual_seed(3)
-    for _ in range(3):
-        sim.step(commands(g))
-    before = snapshot(sim)
+    sim.step(torch.zeros(3, 3))
     new = params(1, gravity=30.0)
     new.viscosity = torch.tensor([0.01])
     sim.reset(new, env_ids=torch.tensor([False, True, False]), generator=torch.Generator().manual_seed(9))
-    after = snapshot(sim)
-    assert_same(before, after, rows=[0, 2])
-    assert not torch.equal(before["x"][1], after["x"][1])
-    assert after["time"][1] == 0 and after["time"][0] > 0
     assert sim.params.gravity.tolist() == [40.0, 30.0, 40.0]
     torch.testing.assert_close(sim.params.viscosity, torch.tensor([sim.cfg.viscosity, 0.01, sim.cfg.viscosity]))
     assert sim.scene_parameters(1)["viscosity"] == pytest.approx(0.01)
+    assert sim.scene_parameters(1)["solver"] == "sph"
 
 
 def test_parameters_change_at_reset_without_recompiling(sim):
@@ -128,37 +93,6 @@ def test_parameters_change_at_reset_without_recompiling(sim):
     torch.testing.assert_close(sim.params.vorticity, p.vorticity)
     torch.testing.assert_close(sim.state().spoon_shape, p.spoon_shape)
     assert sim.state().ball_mask.sum(-1).tolist() == [1, 1, 1]
-
-
-def test_divergence_raises_naming_the_scene(sim):
-    sim.reset(params(), generator=torch.Generator().manual_seed(0))
-    sim.vel[1, 0] = [float("nan"), 0.0]  # poison one particle of scene 1
-    with pytest.raises(SimulationDiverged, match=r"scene 1 diverged: .*gravity"):
-        sim.step(torch.zeros(3, 3))
-
-
-def test_divergence_flag_freezes_only_that_scene(sim):
-    sim.cfg.on_divergence = "flag"  # read at every step; sharing the simulator saves a compile
-    try:
-        _flag_run(sim)
-    finally:
-        sim.cfg.on_divergence = "raise"
-
-
-def _flag_run(s):
-    s.reset(params(), generator=torch.Generator().manual_seed(0))
-    s.vel[2, 5] = [1e9, 0.0]  # a runaway particle in scene 2
-    s.step(torch.zeros(3, 3))
-    s.step(torch.zeros(3, 3))
-    st = s.state()
-    assert st.diverged.tolist() == [False, False, True]
-    for v in st.to_dict().values():
-        if v.is_floating_point():
-            assert torch.isfinite(v).all()
-    assert st.time[0] > st.time[2]
-    s.reset(params(1), env_ids=[2])
-    s.step(torch.zeros(3, 3))
-    assert not s.state().diverged.any()
 
 
 @pytest.mark.parametrize(
@@ -181,30 +115,6 @@ def test_bad_parameters_raise_clear_errors(sim, field, value, match):
     setattr(p, field, value)
     with pytest.raises(ValueError, match=match):
         sim.reset(p)
-
-
-@pytest.mark.parametrize(
-    "command, match",
-    [
-        (torch.zeros(2, 3), r"shape \(3, 3\)"),
-        (torch.zeros(3, 3, dtype=torch.int64), "floating-point"),
-        (torch.tensor([[0.0, 0.0, 0.0], [float("nan"), 0, 0], [0, 0, 0]]), r"finite; scenes \[1\]"),
-        ([[0.0] * 3] * 3, "torch.Tensor"),
-    ],
-)
-def test_bad_commands_raise_clear_errors(sim, command, match):
-    sim.reset(params())
-    with pytest.raises(ValueError, match=match):
-        sim.step(command)
-
-
-def test_commands_are_clipped_to_table9_bounds(sim):
-    sim.reset(params())
-    p0 = sim.state(grid=False).spoon.clone()
-    sim.step(torch.tensor([[1e6, 0.0, 0.0]] * 3))
-    p1 = sim.state(grid=False).spoon
-    torch.testing.assert_close(p1[:, 3], torch.full((3,), 50.0 * 0.012), atol=1e-4, rtol=0)
-    assert (p1[:, 0] > p0[:, 0]).all()
 
 
 @pytest.mark.parametrize(
