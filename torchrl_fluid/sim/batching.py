@@ -1,6 +1,7 @@
 """Batch bookkeeping shared by the simulators: which scenes a reset names."""
 from __future__ import annotations
 
+import taichi as ti
 import torch
 
 
@@ -66,6 +67,7 @@ def check_command(command, batch_size: int, bounds, what: str = "command",
     return torch.maximum(torch.minimum(command, hi), lo).contiguous()
 
 
+@ti.data_oriented
 class BatchedScenes:
     """Bookkeeping shared by the batched simulators (2D and 3D).
 
@@ -81,8 +83,9 @@ class BatchedScenes:
     ``on_divergence``), Taichi per-scene ``active`` and ``diverged`` fields and
     ``divergence_reasons`` (its codes in words), and provides
     ``_check_command`` (validate and clip, returning what
-    ``_write_command`` stores in its fields), ``_advance(n_steps)`` and
-    ``scene_parameters(b)``.
+    ``_write_command`` stores in its fields), ``_advance(n_steps)``,
+    ``scene_parameters(b)`` and the func ``_begin_control_step(b)`` (clear
+    what adds up over a control step), which :meth:`_k_begin` runs on every live scene.
     """
 
     divergence_reasons: dict = {}
@@ -143,6 +146,12 @@ class BatchedScenes:
 
     def _check_divergence(self) -> None:
         raise_if_diverged(self, self.divergence_reasons)
+
+    @ti.kernel
+    def _k_begin(self):
+        for b in range(self.B):
+            if self.active[b] == 1:
+                self._begin_control_step(b)
 
     def pause(self, env_ids) -> None:
         """Stop stepping the named scenes (``None``: all) until their next reset."""

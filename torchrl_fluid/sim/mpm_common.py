@@ -9,11 +9,12 @@ two memory layouts:
   thread (``_step_owned``, written per solver: its grid loops differ);
 * ``"atomic"`` (GPU): one launch per phase, parallel over (scene, particle)
   and (scene, node) with atomic scatter. The phases that do not touch the
-  grid's dimensions are defined here; a solver adds ``_k_clear``, ``_k_grid``,
+  grid's dimensions are defined here (``_k_begin`` is every simulator's, in
+  :class:`.batching.BatchedScenes`); a solver adds ``_k_clear``, ``_k_grid``,
   ``_k_bodies`` and ``_step_atomic``.
 
-The host class provides the funcs ``_begin_control_step(b)``, ``_p2g(b, p, dt, owned)``
-and ``_g2p(b, p, dt, owned)`` and the fields ``active, diverged, time, n_part, J``.
+The host class provides the funcs ``_p2g(b, p, dt, owned)`` and ``_g2p(b, p, dt, owned)``
+and the fields ``active, diverged, time, n_part, J``.
 """
 import taichi as ti
 
@@ -53,12 +54,6 @@ class MPMLayouts:
             self._step_atomic(n_steps, self.n_substeps, self.dt)
 
     # -------------------------------------------- atomic layout (GPU): per-phase launches
-    @ti.kernel
-    def _k_begin(self):
-        for b in range(self.B):
-            if self.active[b] == 1:
-                self._begin_control_step(b)
-
     @ti.kernel
     def _k_p2g(self, dt: ti.f32):
         for b, p in ti.ndrange(self.B, self.P):

@@ -504,12 +504,6 @@ class SPHSimulator2D(Scenes2D):
             self.rho[b, i] = self.tmp_rho[b, i]
 
     @ti.kernel
-    def _k_begin(self):
-        for b in range(self.B):
-            if self.active[b] == 1:
-                self._begin_control_step(b)
-
-    @ti.kernel
     def _k_substep(self, dt: ti.f32):
         # one launch per substep: each phase below is a parallel loop, run in order
         self._prepare()
