@@ -213,14 +213,11 @@ class Scenes2D(RigidBodies2D, BatchedScenes):
             self.bv[b, k] = ti.Vector([0.0, 0.0])
             self.btheta[b, k] = 0.0
             self.bomega[b, k] = 0.0
-            self.bimpulse[b, k] = ti.Vector([0.0, 0.0])
-            for c in ti.static(range(3)):
-                self.bcontact[b, k, c] = 0
         self.s_pose[b] = ti.Vector([spoon[q, 0], spoon[q, 1], spoon[q, 2]])
         self.s_vel[b] = ti.Vector([0.0, 0.0, 0.0])
         self.s_cmd[b] = ti.Vector([0.0, 0.0, 0.0])
         self.s_shape[b] = ti.Vector([spoon[q, 3], spoon[q, 4], spoon[q, 5], spoon[q, 6], spoon[q, 7]])
-        self.s_impulse[b] = ti.Vector([0.0, 0.0, 0.0])
+        self._begin_control_step(b)  # no impulse or contact carried over
         self._update_spoon_aabb(b)
 
     @ti.func
