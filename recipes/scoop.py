@@ -6,8 +6,9 @@
     python recipes/scoop.py hydra.run.dir=runs/scoop/my_run  # run again: resumes from its checkpoint
 
 Reads top to bottom: runtime and seeds, logger, velocity encoder, env, agent,
-replay buffer, collector, (resume), a check of the untrained controller, the loop (collect whole episodes, extend the
-buffer, update, log, check on validation simulators (keeping the best), checkpoint), then
+replay buffer, collector, (resume), a check of the untrained controller, the
+loop (collect whole episodes, extend the buffer, update, log, check on
+validation simulators (keeping the best), checkpoint), then
 the final evaluation protocol on unseen test simulators
 beside the scripted baseline, a video and the training curves. Everything it
 composes lives in :mod:`torchrl_fluid`; copy this file to change the loop.

@@ -8,7 +8,9 @@ from typing import Callable
 import pytest
 import torch
 
-from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, SimulationDiverged, SPH2DConfig, SPHSimulator2D
+from torchrl_fluid.sim import (
+    MPM2DConfig, MPMSimulator2D, Scene2DConfig, SceneParams2D, SimulationDiverged, SPH2DConfig, SPHSimulator2D,
+)
 
 from .helpers import SPH_CFG, sph_params
 
@@ -267,3 +269,12 @@ def test_bad_n_steps_raise_and_leave_the_scenes_untouched(solver, n_steps):
     with pytest.raises(ValueError, match=r"n_steps must be an int >= 1; got"):
         sim.step(torch.zeros(3, 3), n_steps=n_steps)
     assert_same(before, snapshot(sim))
+
+def test_the_shared_config_alone_says_to_use_a_solvers_config():
+    """Scene2DConfig validates the shared settings but has no time step of its own: asking for one
+    names the solver configs instead of failing deep inside a simulator."""
+    cfg = Scene2DConfig(resolution=64).validate()
+    assert cfg.dx == 1 / 64 and cfg.reference_speed == 6.0
+    with pytest.raises(NotImplementedError, match="use MPM2DConfig or SPH2DConfig"):
+        cfg.substep_dt
+    assert MPM2DConfig(resolution=64).substep_dt * MPM2DConfig(resolution=64).num_substeps == pytest.approx(0.012)

@@ -1,4 +1,5 @@
-"""Batch bookkeeping shared by the simulators: which scenes a reset names."""
+"""Batch bookkeeping shared by every simulator: which scenes a reset names, the parameters in force,
+step, pause, and the check of commands and divergence."""
 from __future__ import annotations
 
 import taichi as ti
@@ -142,9 +143,6 @@ class BatchedScenes:
             raise ValueError(f"n_steps must be an int >= 1; got {n_steps!r}")
         self._write_command(self._check_command(command))
         self._advance(n_steps)
-        self._check_divergence()
-
-    def _check_divergence(self) -> None:
         raise_if_diverged(self, self.divergence_reasons)
 
     @ti.kernel

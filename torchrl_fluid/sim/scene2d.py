@@ -126,6 +126,13 @@ class Scene2DConfig:
         return vmax + 2.0
 
     @property
+    def num_substeps(self) -> int:
+        """Substeps per control step: each solver's stability limits set it (see its config)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} has no substep count: Scene2DConfig is the shared part of a solver's config; "
+            "use MPM2DConfig or SPH2DConfig (or subclass it with a num_substeps property)")
+
+    @property
     def substep_dt(self) -> float:
         return self.control_dt / self.num_substeps
 
