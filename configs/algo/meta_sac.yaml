@@ -17,3 +17,4 @@ agent:
   bc_weight: 5.0           # CPU default: cloning of the demonstrations beside the SAC actor loss (0: the paper);
                            # with env.residual it pulls the correction toward zero (the scripted controller)
   bc_filter: false         # true: only where Q(s, a_demo) > Q(s, pi(s)) (Nair et al. 2018's Q-filter)
+  actor_delay: 0           # updates that train only the critic before the actor and alpha move (critic warm-up)

@@ -248,3 +248,43 @@ def test_zero_mean_init_starts_the_deterministic_action_at_zero_and_the_mean_sti
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         trained = env.rollout(6, zero.policy(), break_when_any_done=False)
     assert trained["action"].abs().max() > 0  # the zeroed weights get gradients: the mean moves
+
+
+def test_actor_delay_trains_only_the_critic_first_and_counts_through_a_checkpoint():
+    torch.manual_seed(0)
+    env = HiddenGainEnv(batch_size=8, horizon=6)
+    agent = make_meta_sac({**SMALL, "actor_delay": 2}, env.observation_spec, env.action_spec)
+    buf = TrajectoryReplayBuffer(50, 6, context_length=3, exclude_keys=agent.transient_keys)
+    with torch.no_grad():
+        buf.extend(env.rollout(6, agent.policy(), break_when_any_done=False))
+    sac = agent.loss_module.sac_loss
+    actor0 = sac.actor_network_params.clone()
+    q0 = sac.qvalue_network_params.clone()
+    alpha0 = sac.log_alpha.detach().clone()
+
+    def same(a, b):
+        return all(torch.equal(x, y) for x, y in zip(a.values(True, True), b.values(True, True)))
+
+    for _ in range(2):
+        assert agent.actor_frozen
+        agent.update(buf.sample(8, 4))
+    assert same(sac.actor_network_params, actor0) and torch.equal(sac.log_alpha, alpha0)  # the actor waited
+    assert not same(sac.qvalue_network_params, q0)  # while the critic learned
+    assert int(agent.num_updates) == 2 and not agent.actor_frozen
+
+    # the counter is part of the saved agent: a fresh agent loaded from it is past the warm-up too
+    fresh = make_meta_sac({**SMALL, "actor_delay": 2}, env.observation_spec, env.action_spec)
+    fresh.load_state_dict(agent.state_dict())
+    assert int(fresh.num_updates) == 2 and not fresh.actor_frozen
+    old = {k: v for k, v in agent.state_dict().items() if k != "num_updates"}  # saved before the counter existed
+    fresh.load_state_dict(old)
+    assert int(fresh.num_updates) == 0
+
+    agent.update(buf.sample(8, 4))
+    assert not same(sac.actor_network_params, actor0) and not torch.equal(sac.log_alpha, alpha0)  # then it moves
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "3"])
+def test_actor_delay_must_be_a_non_negative_int(bad):
+    with pytest.raises(ValueError, match="actor_delay must be an int >= 0"):
+        MetaSACConfig(actor_delay=bad)

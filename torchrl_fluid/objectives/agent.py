@@ -57,6 +57,12 @@ class MetaSACConfig:
             (:class:`~torchrl_fluid.transforms.ResidualAction`) the untrained
             controller is then exactly the base controller, as residual RL
             prescribes (Johannink et al. 2019); the exploration noise is unchanged.
+        actor_delay: updates that train only the critic (Q, V and the
+            encoder) before the actor and alpha move (a critic warm-up, 0:
+            none). With a good start (a residual on a scripted controller and
+            ``zero_mean_init``) the actor's first steps then follow a critic
+            fitted to the replayed episodes instead of a random one, which
+            otherwise moves it away from the start before anything is known.
         z_key, action_key: tensordict keys.
     """
 
@@ -77,6 +83,7 @@ class MetaSACConfig:
     bc_weight: float = 0.0
     bc_filter: bool = True
     zero_mean_init: bool = False
+    actor_delay: int = 0
     z_key: str = "z"
     action_key: str = "action"
 
@@ -92,6 +99,10 @@ class MetaSACConfig:
             kw[k] = tuple(_keyify(x) for x in v) if k in ("obs_keys", "context_keys") and v is not None else v
         return cls(**kw)
 
+    def __post_init__(self):
+        if isinstance(self.actor_delay, bool) or not isinstance(self.actor_delay, int) or self.actor_delay < 0:
+            raise ValueError(f"actor_delay must be an int >= 0 (updates before the actor moves); got {self.actor_delay!r}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -105,6 +116,8 @@ class MetaSACAgent(nn.Module):
 
     Attributes:
         actor: ProbabilisticActor pi(a | obs, z) (TanhNormal within the action bounds).
+        num_updates: a 0-d buffer counting :meth:`update` calls (saved with the agent, so a
+            resumed run keeps its place in ``config.actor_delay``).
         qvalue, value: the critic's networks (SACLoss copies Q into 2 nets).
         context_encoder: the parameter encoder, or None for plain SAC.
         loss_module: :class:`ContextSACLoss`.
@@ -122,6 +135,7 @@ class MetaSACAgent(nn.Module):
         self.loss_module = loss_module
         self.target_updater = target_updater
         self.optimizer = optimizer
+        self.register_buffer("num_updates", torch.zeros((), dtype=torch.int64))
 
     @property
     def transient_keys(self) -> tuple:
@@ -137,18 +151,36 @@ class MetaSACAgent(nn.Module):
                               online=online, sample_z=sample_z, reset_on_init=reset_on_init)
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
-        """Load a saved agent; SACLoss registers its target-entropy buffer lazily, so make it exist first."""
+        """Load a saved agent; SACLoss registers its target-entropy buffer lazily, so make it exist first.
+
+        An agent saved before the update counter existed loads with the counter at 0.
+        """
         _ = self.loss_module.sac_loss.target_entropy
+        if "num_updates" not in state_dict:
+            state_dict = {**state_dict, "num_updates": torch.zeros((), dtype=torch.int64)}
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
+    ACTOR_TERMS = ("loss_actor", "loss_alpha", "loss_bc")
+
+    @property
+    def actor_frozen(self) -> bool:
+        """Whether the next update still belongs to the critic warm-up (``config.actor_delay``)."""
+        return int(self.num_updates) < self.config.actor_delay
+
     def update(self, batch) -> dict:
-        """One gradient step on every loss term and a soft target update; returns the scalars."""
+        """One gradient step on every loss term and a soft target update; returns the scalars.
+
+        During the critic warm-up (the first ``config.actor_delay`` updates) the actor's terms
+        (actor, alpha, cloning) are left out of the step: the actor and alpha keep their values.
+        """
         losses = self.loss_module(batch)
-        total = ContextSACLoss.total(losses)
+        skip = self.ACTOR_TERMS if self.actor_frozen else ()
+        total = ContextSACLoss.total(losses, skip=skip)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
         self.target_updater.step()
+        self.num_updates += 1
         return {k: float(v.detach()) for k, v in losses.items()}
 
 
