@@ -116,13 +116,13 @@ class MetaSACAgent(nn.Module):
 
     Attributes:
         actor: ProbabilisticActor pi(a | obs, z) (TanhNormal within the action bounds).
-        num_updates: a 0-d buffer counting :meth:`update` calls (saved with the agent, so a
-            resumed run keeps its place in ``config.actor_delay``).
         qvalue, value: the critic's networks (SACLoss copies Q into 2 nets).
         context_encoder: the parameter encoder, or None for plain SAC.
         loss_module: :class:`ContextSACLoss`.
         target_updater: :class:`SoftUpdate` (call ``.step()`` after each optimiser step).
         optimizer: Adam over the loss's parameters (encoder at ``encoder_lr``).
+        num_updates: a 0-d buffer counting :meth:`update` calls (saved with the agent, so a
+            resumed run keeps its place in ``config.actor_delay``).
     """
 
     def __init__(self, config, actor, qvalue, value, context_encoder, loss_module, target_updater, optimizer):

@@ -164,6 +164,6 @@ class ContextSACLoss(LossModule):
         }, batch_size=[])
 
     @staticmethod
-    def total(losses: TensorDictBase, skip=()) -> torch.Tensor:
+    def total(losses: TensorDictBase, skip: tuple[str, ...] = ()) -> torch.Tensor:
         """Sum of the ``loss_*`` terms, less those named in ``skip``."""
         return sum(v for k, v in losses.items() if k.startswith("loss_") and k not in skip)
