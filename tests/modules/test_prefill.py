@@ -4,12 +4,12 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict.nn import TensorDictModule
-from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_fluid.envs.toy import MultiGoalEnv
 from torchrl_fluid.modules import PrefillPolicy, noisy_policy
-from torchrl_fluid.training import make_behaviour_policy
+from torchrl_fluid.training import make_behaviour_policy, make_collector
 
 B, HORIZON = 4, 5
 
@@ -30,6 +30,8 @@ def constant(value: float) -> TensorDictModule:
 
 
 def make_env() -> MultiGoalEnv:
+    # The collectors below are told not to add transforms (auto_register_policy_transforms=False):
+    # these policies keep no per-episode state, so the toy env needs no InitTracker.
     return MultiGoalEnv(batch_size=B, horizon=HORIZON, seed=0)
 
 
@@ -51,7 +53,7 @@ def test_single_process_collector_switches_at_the_batch_boundary():
     policy = PrefillPolicy(constant(-0.5), constant(0.5))
     assert policy.active
     collector = Collector(make_env(), policy, frames_per_batch=B * HORIZON, total_frames=4 * B * HORIZON,
-                          reset_at_each_iter=True)
+                          reset_at_each_iter=True, auto_register_policy_transforms=False)
     first, second = switched_batches(collector, policy)
     assert torch.all(first == 0.5) and torch.all(second == -0.5)
     assert not policy.active
@@ -59,8 +61,9 @@ def test_single_process_collector_switches_at_the_batch_boundary():
 
 def test_multi_process_workers_receive_the_switch_with_the_weights():
     policy = PrefillPolicy(constant(-0.5), constant(0.5))
-    collector = MultiSyncCollector([make_env], policy, frames_per_batch=B * HORIZON, total_frames=4 * B * HORIZON,
-                                   reset_at_each_iter=True)
+    # the recipes' multi-process collector (atomic weight sync: workers copy weights and buffers when told)
+    collector = make_collector({"kind": "multi", "num_workers": 1}, make_env, policy, frames_per_batch=B * HORIZON,
+                               total_frames=4 * B * HORIZON)
     first, second = switched_batches(collector, policy)
     assert torch.all(first == 0.5), "the worker did not start with the demonstrator"
     assert torch.all(second == -0.5), "the worker kept the demonstrator after finish() + update_policy_weights_()"

@@ -219,21 +219,28 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     (``Collector(backend="ray")`` for a Ray cluster; needs ``ray``).
     Every batch starts from a reset (``reset_at_each_iter``), so batches are
     complete trajectories and a resumed run can reseed the next batch.
+    The workers of ``"multi"`` hold their own copy of the policy's weights
+    and buffers and take the learner's only at ``update_policy_weights_()``
+    (TorchRL's atomic shared-memory scheme), so an episode is never acted by
+    a network half-way through an optimiser step. The collector leaves the
+    env's transforms as they are (the env factory adds the InitTracker).
     ``kwargs`` go to the TorchRL collector (e.g. ``init_random_frames``).
     """
     from torchrl.collectors import Collector, MultiSyncCollector
+    from torchrl.weight_update import SharedMemWeightSyncScheme
 
     cfg = _plain(collector_cfg)
     kind = cfg.get("kind", "single")
     common = dict(frames_per_batch=int(frames_per_batch), total_frames=int(total_frames), reset_at_each_iter=True,
-                  **kwargs)
+                  auto_register_policy_transforms=False, **kwargs)
     if kind == "single":
         return Collector(env if env is not None else env_fn(), policy, **common)
     workers = int(cfg.get("num_workers", 2))
     if workers < 1:
         raise ValueError(f"collector.num_workers must be >= 1; got {workers}")
     if kind == "multi":
-        return MultiSyncCollector([env_fn] * workers, policy, **common)
+        return MultiSyncCollector([env_fn] * workers, policy, **common,
+                                  weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)})
     if kind == "ray":
         try:
             import ray  # noqa: F401
