@@ -232,7 +232,7 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     cfg = _plain(collector_cfg)
     kind = cfg.get("kind", "single")
     common = dict(frames_per_batch=int(frames_per_batch), total_frames=int(total_frames), reset_at_each_iter=True,
-                  auto_register_policy_transforms=False, **kwargs)
+                  auto_register_policy_transforms=False) | kwargs
     if kind == "single":
         return Collector(env if env is not None else env_fn(), policy, **common)
     workers = int(cfg.get("num_workers", 2))
