@@ -239,8 +239,8 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     if workers < 1:
         raise ValueError(f"collector.num_workers must be >= 1; got {workers}")
     if kind == "multi":
-        return MultiSyncCollector([env_fn] * workers, policy, **common,
-                                  weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)})
+        atomic = {"weight_sync_schemes": {"policy": SharedMemWeightSyncScheme(atomic=True)}}
+        return MultiSyncCollector([env_fn] * workers, policy, **(atomic | common))
     if kind == "ray":
         try:
             import ray  # noqa: F401
