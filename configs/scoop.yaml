@@ -16,6 +16,7 @@ env:
     base: scripted
     scale: 0.3             # the correction's size, as a fraction of the action range's half-width
     observe_base: true     # the agent also reads the scripted action (its phase is otherwise hidden)
+    choose_target: false   # true: a 4th action component picks which ball the scripted scoop goes for
 algo:
   agent:
     zero_mean_init: true   # the actor's mean starts at 0: with env.residual the untrained controller is the scripted one

@@ -1,4 +1,5 @@
 """The scripted scoop's choice of target and dip side (pure torch: no simulator needed)."""
+import pytest
 import torch
 
 from torchrl_fluid.sim.scripted import APPROACH, ScriptedScoop
@@ -48,3 +49,49 @@ def test_the_dip_avoids_the_side_where_another_floating_ball_sits():
     cmd = _first_command(ctrl, balls, spoon_x=0.5)
     assert int(ctrl.target) == 0 and float(ctrl.side) == -1.0
     assert float(cmd[0, 0]) < 0.0, "the spoon should head left, toward the clear side"
+
+
+def test_choice_rank_keeps_the_nearest_ball_for_non_positive_choices_and_bins_the_rest():
+    ctrl = ScriptedScoop(7, WATER, FLOOR, choice_bins=4)
+    choice = torch.tensor([-1.0, 0.0, 0.1, 0.3, 0.6, 0.9, 1.0])
+    assert ctrl.choice_rank(choice).tolist() == [0, 0, 0, 1, 2, 3, 3]
+    with pytest.raises(ValueError, match="choice_bins"):
+        ScriptedScoop(1, WATER, FLOOR, choice_bins=0)
+
+
+def _retarget_once(ctrl, balls, rank, spoon_x=0.3):
+    """Choose on the first call, then retarget to ``rank`` on the second; returns the targets after each."""
+    _first_command(ctrl, balls, spoon_x)
+    first = int(ctrl.target)
+    N = balls.shape[1]
+    spoon = torch.tensor([[spoon_x + 0.05, 0.45, 0.0, 0.0, 0.0, 0.0]])  # it moved a little: ranks use the start
+    ctrl(balls, torch.ones(1, N, dtype=torch.bool), torch.full((1, N), R), spoon, SHAPE,
+         retarget=torch.tensor([rank]))
+    return first, int(ctrl.target)
+
+
+def test_retargeting_picks_the_ranked_floating_ball_from_where_the_spoon_started():
+    # floating balls at distances 0.06, 0.32, 0.45 from the start x = 0.3; a sunk ball right under it
+    balls = _balls([(0.30, FLOOR + R), (0.36, WATER - 0.01), (0.62, WATER - 0.01), (0.75, WATER - 0.01)])
+    assert _retarget_once(ScriptedScoop(1, WATER, FLOOR, pair_span=0.0), balls, 0) == (1, 1)
+    assert _retarget_once(ScriptedScoop(1, WATER, FLOOR, pair_span=0.0), balls, 1) == (1, 2)
+    assert _retarget_once(ScriptedScoop(1, WATER, FLOOR, pair_span=0.0), balls, 2) == (1, 3)
+    # beyond the floating balls the rank is capped at the last of them: the sunk ball is never picked
+    assert _retarget_once(ScriptedScoop(1, WATER, FLOOR, pair_span=0.0), balls, 3) == (1, 3)
+    # -1 keeps the controller's own choice
+    assert _retarget_once(ScriptedScoop(1, WATER, FLOOR, pair_span=0.0), balls, -1) == (1, 1)
+
+
+def test_retargeting_also_takes_the_new_targets_partner_and_only_while_approaching():
+    # the second-nearest floating ball (0.62) has a floating neighbour (0.70) close enough to share the bowl
+    balls = _balls([(0.36, WATER - 0.01), (0.62, WATER - 0.01), (0.70, WATER - 0.01)])
+    ctrl = ScriptedScoop(1, WATER, FLOOR)
+    _retarget_once(ctrl, balls, 1)
+    assert int(ctrl.target) == 1 and int(ctrl.partner) == 2
+    # once the spoon dips, the target is locked
+    late = ScriptedScoop(1, WATER, FLOOR)
+    _first_command(late, balls)
+    late.phase[:] = 1  # DIP
+    late(balls, torch.ones(1, 3, dtype=torch.bool), torch.full((1, 3), R),
+         torch.tensor([[0.3, 0.45, 0.0, 0.0, 0.0, 0.0]]), SHAPE, retarget=torch.tensor([1]))
+    assert int(late.target) == 0

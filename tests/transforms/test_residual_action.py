@@ -161,3 +161,46 @@ def test_an_untrained_zero_mean_agent_on_the_residual_env_is_the_scripted_contro
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         moved = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
     assert not torch.allclose(moved["next", "applied_action"], shown["action"])
+
+
+def four(correction: float, choice: float) -> TensorDictModule:
+    """A policy for a ``choice_key`` env: ``correction`` on the 3 axes, then ``choice``."""
+    return TensorDictModule(lambda spoon: torch.tensor([correction] * 3 + [choice]).expand(spoon.shape[0], 4),
+                            in_keys=["spoon"], out_keys=["action"])
+
+
+def test_a_choice_component_picks_the_scripted_target_and_is_not_added_to_the_action():
+    plain = torchrl_fluid.make_env("Scoop2D", batch_size=4, seed=5, **SMALL)
+    scripted = plain.rollout(4, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
+    base = torchrl_fluid.make_env("Scoop2D", batch_size=4, seed=5, **SMALL)
+    residual = ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3, choice_key="target_choice")
+    env = TransformedEnv(base, residual)
+    check_env_specs(env)
+    assert env.action_spec.shape[-1] == 4 and env.observation_spec["applied_action"].shape[-1] == 3
+    # choice 0: the scripted controller's own target, step for step
+    env.set_seed(5)  # check_env_specs ran episodes
+    same = env.rollout(4, four(0.0, 0.0), break_when_any_done=False)
+    torch.testing.assert_close(same["next", "applied_action"], scripted["action"])
+    # choice 0.6 (rank 2): from the second step on it goes for the third-nearest floating ball
+    env.set_seed(5)
+    td = env.reset()
+    start_x = td["spoon"][:, 0].clone()
+    ranked = env.rollout(2, four(0.0, 0.6), tensordict=td, auto_reset=False, break_when_any_done=False)
+    balls, radius = td["balls"], td["sim_params", "ball_radius"]
+    floating = balls[..., 1] + radius > td["sim_params", "pool_box"][:, 3:4] - 0.02
+    controller = residual.base.controller
+    for b in range(4):
+        order = [int(i) for i in (balls[b, :, 0] - start_x[b]).abs().argsort() if floating[b, i]]
+        assert int(controller.target[b]) == order[min(2, len(order) - 1)], f"scene {b}"
+    assert (controller.target != scripted_targets(plain, seed=5)).any(), "some scene should change target"
+    torch.testing.assert_close(ranked["next", "applied_action"][:, 0], scripted["action"][:, 0])  # not yet applied
+    with pytest.raises(ValueError, match="4 components"):  # the agent's action must carry the choice
+        env.step(env.reset().set("action", torch.zeros(4, 3)))
+
+
+def scripted_targets(env, seed: int) -> torch.Tensor:
+    """The targets the scripted controller alone picks on ``env``'s first state after seeding."""
+    env.set_seed(seed)
+    policy = ScriptedScoopPolicy.from_env(env)
+    policy(env.reset())
+    return policy.controller.target.clone()

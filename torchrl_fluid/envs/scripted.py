@@ -24,6 +24,13 @@ class ScriptedScoopPolicy(TensorDictModuleBase):
     episode). It aims only at good balls (``task`` > 0.5), floating ones first; a
     floating neighbour close enough to share the bowl is scooped with the target.
 
+    An optional ``choice_key`` entry (B, 1) in [-1, 1], read at each episode's
+    second step (``step_count`` 1, so it is the action taken on the first
+    observation), switches the target to another ball
+    (:meth:`~torchrl_fluid.sim.ScriptedScoop.choice_rank`); absent, or <= 0,
+    the controller keeps its own choice. :class:`~torchrl_fluid.transforms.ResidualAction`
+    with ``choice_key`` lets a learner write it.
+
     Args:
         batch_size: scenes of the env it drives.
         acceleration_bounds: ((lo_x, lo_y, lo_angle), (hi_x, hi_y, hi_angle)),
@@ -33,8 +40,9 @@ class ScriptedScoopPolicy(TensorDictModuleBase):
     in_keys = IN_KEYS
     out_keys = ["action"]
 
-    def __init__(self, batch_size: int, acceleration_bounds):
+    def __init__(self, batch_size: int, acceleration_bounds, choice_key: str = "target_choice"):
         super().__init__()
+        self.choice_key = choice_key
         self.batch_size = int(batch_size)
         self.acceleration_bounds = acceleration_bounds
         self.lo = torch.tensor(acceleration_bounds[0], dtype=torch.float32)
@@ -60,9 +68,15 @@ class ScriptedScoopPolicy(TensorDictModuleBase):
             self.controller.water_level[fresh] = box[fresh, 3]
             self.controller.floor[fresh] = box[fresh, 2]
         mask = tensordict.get("ball_mask") & (tensordict.get("task") > 0.5)
+        retarget = None
+        choice = tensordict.get(self.choice_key, None)
+        if choice is not None:
+            second = tensordict.get("step_count").reshape(B) == 1
+            retarget = torch.where(second, self.controller.choice_rank(choice), torch.full((B,), -1))
         command = self.controller(
             tensordict.get("balls").float(), mask, tensordict.get(("sim_params", "ball_radius")).float(),
             tensordict.get("spoon").float(), tensordict.get(("sim_params", "spoon_shape")).float(),
+            retarget=retarget,
         )
         action = 2.0 * (command - self.lo) / (self.hi - self.lo) - 1.0
         tensordict.set("action", action.clamp(-1.0, 1.0))

@@ -57,6 +57,9 @@ class ScriptedScoop:
             (from its rim just under the water until its base is out): a fast
             lift there raises a dome of water whose run-off over the rim
             carries the ball(s) away.
+        choice_bins: how a target choice in [-1, 1] (see ``__call__``) maps to
+            a rank: values <= 0 keep the nearest ball, (0, 1] is cut into this
+            many bins, bin k picking the k-th ball in the choice order.
         prefer_pairs: target a floating ball that has a partner within
             ``pair_span`` before a nearer single one (two balls per pass). Off
             by default: on the tuning subset the longer trip to a far pair
@@ -81,6 +84,7 @@ class ScriptedScoop:
         position_gain: float = 10.0,
         surface_speed: float = 0.4,
         prefer_pairs: bool = False,
+        choice_bins: int = 4,
     ):
         self.B = batch_size
         self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
@@ -93,6 +97,9 @@ class ScriptedScoop:
         self.position_gain = float(position_gain)
         self.surface_speed = float(surface_speed)
         self.prefer_pairs = bool(prefer_pairs)
+        if not isinstance(choice_bins, int) or choice_bins < 1:
+            raise ValueError(f"choice_bins must be an int >= 1; got {choice_bins!r}")
+        self.choice_bins = choice_bins
         self.hold_height = hold_height
         self.tol = tolerance
         self.phase = torch.zeros(batch_size, dtype=torch.long)
@@ -103,6 +110,7 @@ class ScriptedScoop:
         self.pair_span = pair_span
         self._width = torch.full((batch_size,), 0.2)
         self.anchor = torch.zeros(batch_size, 2)
+        self.origin_x = torch.zeros(batch_size)  # the spoon's x when the target was first chosen
         self.dip = torch.zeros(batch_size, 2)
         self.hold_x = torch.zeros(batch_size)
         self.phase_steps = torch.zeros(batch_size, dtype=torch.long)
@@ -117,9 +125,14 @@ class ScriptedScoop:
         self.stall[m] = 0
         self.phase_steps[m] = 0
 
-    def _choose(self, balls, mask, spoon, choose, radius=None):
-        """Pick the ball nearest the spoon in x among those present (floating ones first, pairs first)."""
-        dx = (balls[..., 0] - spoon[:, None, 0]).abs()
+    def _choose(self, balls, mask, spoon_x, choose, radius=None, rank=None):
+        """Pick the ball nearest ``spoon_x`` among those present (floating ones first, pairs first).
+
+        ``rank`` (B,) picks the rank-th candidate in that order instead of the
+        first (0: the nearest), capped at the last floating ball (the last
+        present one when none floats).
+        """
+        dx = (balls[..., 0] - spoon_x[:, None]).abs()
         if self.prefer_floating and radius is not None:
             # a ball whose top is near the surface floats: the spoon can slide under it
             floating = balls[..., 1] + radius > self.water_level[:, None] - 0.02
@@ -134,6 +147,12 @@ class ScriptedScoop:
                 dx = dx - 1.0 * near.any(-1).float()
         dx = torch.where(mask, dx, torch.full_like(dx, 1e9))
         best = dx.argmin(-1)
+        if rank is not None:
+            floating_count = (dx < 9.0).sum(-1)
+            candidates = torch.where(floating_count > 0, floating_count, mask.sum(-1)).clamp_min(1)
+            order = dx.argsort(dim=-1, stable=True)
+            pick = torch.minimum(rank.clamp_min(0), candidates - 1)
+            best = order.gather(1, pick[:, None])[:, 0]
         self.target = torch.where(choose, best, self.target)
         # a second floating ball close enough to share the bowl is scooped in the same pass
         rows = torch.arange(self.B)
@@ -157,14 +176,32 @@ class ScriptedScoop:
             cost.append(10.0 * outside + blocked + 0.01 * (x - 0.5).abs())
         return torch.where(cost[0] <= cost[1], 1.0, -1.0)
 
+    def choice_rank(self, choice: torch.Tensor) -> torch.Tensor:
+        """(B,) ranks of target choices in [-1, 1]: 0 for values <= 0, then ``choice_bins`` bins up to 1."""
+        c = choice.reshape(self.B).float().clamp(0.0, 1.0)
+        return torch.where(c > 0, (c * self.choice_bins).ceil().long() - 1, torch.zeros_like(c, dtype=torch.long))
+
     def __call__(self, balls: torch.Tensor, ball_mask: torch.Tensor, ball_radius: torch.Tensor,
-                 spoon: torch.Tensor, spoon_shape: torch.Tensor) -> torch.Tensor:
-        """(B, 3) spoon accelerations for the current state (see SimState2D for the inputs)."""
+                 spoon: torch.Tensor, spoon_shape: torch.Tensor, retarget: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 3) spoon accelerations for the current state (see SimState2D for the inputs).
+
+        ``retarget`` (B,) long, optional: scenes with a value >= 0 that are
+        still approaching switch their target to that rank in the choice order
+        (nearest to where the spoon was when the target was first chosen,
+        floating balls first; :meth:`choice_rank` maps a choice in [-1, 1] to
+        one). -1 keeps the current target. A learner can so pick which ball
+        the scoop goes for, while the scoop itself stays scripted.
+        """
         B = self.B
         choose = (self.target < 0) & ball_mask.any(-1)
         self._width = spoon_shape[:, 0]
         if choose.any():
-            self._choose(balls, ball_mask, spoon, choose, ball_radius)
+            self.origin_x = torch.where(choose, spoon[:, 0], self.origin_x)
+            self._choose(balls, ball_mask, spoon[:, 0], choose, ball_radius)
+        if retarget is not None:
+            switch = (retarget.reshape(B) >= 0) & (self.phase == APPROACH) & ball_mask.any(-1)
+            if switch.any():
+                self._choose(balls, ball_mask, self.origin_x, switch, ball_radius, rank=retarget.reshape(B).long())
         idx = self.target.clamp_min(0)
         rows = torch.arange(B)
         bxy = balls[rows, idx, :2]

@@ -105,9 +105,10 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
     if not residual_cfg:
         return None
     cfg = dict(residual_cfg)
-    unknown = set(cfg) - {"base", "scale", "observe_base"}
+    unknown = set(cfg) - {"base", "scale", "observe_base", "choose_target"}
     if unknown:
-        raise ValueError(f"env.residual takes 'base', 'scale' and 'observe_base'; got unknown keys {sorted(unknown)}")
+        raise ValueError(f"env.residual takes 'base', 'scale', 'observe_base' and 'choose_target'; got unknown keys "
+                         f"{sorted(unknown)}")
     kind = cfg.get("base", "scripted")
     if kind not in RESIDUAL_BASES:
         raise ValueError(f"env.residual.base must be one of {RESIDUAL_BASES}; got {kind!r}")
@@ -115,7 +116,10 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
         raise ValueError("env.residual needs a 'scale' (> 0, a fraction of the action range's half-width)")
     # observe_base: the base's action is an observation the agent reads (absent in configs older than it: off)
     base_key = BASE_ACTION_KEY if bool(cfg.get("observe_base", False)) else None
-    return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]), base_key=base_key)
+    # choose_target: one more action component, which ball the scripted scoop goes for (absent: off)
+    choice_key = "target_choice" if bool(cfg.get("choose_target", False)) else None
+    return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]), base_key=base_key,
+                          choice_key=choice_key)
 
 
 def uses_residual(env) -> bool:
