@@ -14,12 +14,15 @@ defaults:
 env:
   residual:                # CPU default: the agent corrects the scripted controller (residual RL; null: the paper)
     base: scripted
-    scale: 0.3             # the correction's size, as a fraction of the action range's half-width
+    scale: 0.01            # the correction's size, as a fraction of the action range's half-width (tiny:
+                           # corrections only lost balls in 2-hour runs; the choice below is what learns)
     observe_base: true     # the agent also reads the scripted action (its phase is otherwise hidden)
-    choose_target: false   # true: a 4th action component picks which ball the scripted scoop goes for
+    choose_target: true    # a 4th action component picks which ball the scripted scoop goes for
 algo:
   agent:
     zero_mean_init: true   # the actor's mean starts at 0: with env.residual the untrained controller is the scripted one
+    bc_weight: 0.0         # no cloning: the noisy demonstrations' mean choice is the scripted one, and cloning held it there
+    actor_delay: 2400      # critic-only updates first (8 iterations), so the actor follows a trained critic
 
 exp_name: scoop
 variant: meta_sac           # which method (experiment presets set it: sac_random, sac_fixed, no_her, ...)
@@ -32,24 +35,24 @@ resume: true               # continue from <run dir>/checkpoint.pt when it exist
 
 train:
   env_batch_size: 8        # scenes simulated together; one episode each per iteration
-  total_frames: 240000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
+  total_frames: 400000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
   prefill:                 # the first iterations' behaviour policy, which fills the buffer
     policy: scripted       # scripted: the scripted controller + noise (demonstrations; with env.residual, the
                            # zero correction + noise); random: uniform actions (the paper)
     iterations: 4
     noise: 0.5             # scripted: std of the Gaussian noise on the agent's action (span [-1, 1]; with
-                           # env.residual, 0.5 x scale 0.3 = 0.15 on the applied action)
+                           # env.residual, 0.5 x scale 0.01 on the corrections, and the target choice)
     demo_scenes: 2         # scripted: scenes per batch the demonstrator keeps acting in afterwards
   updates_per_iteration: 300
   num_trajectories: 32     # trajectories per update batch (M) ...
   steps_per_trajectory: 8  # ... times steps from each (L): 256 tuples
-  eval_every: 10           # iterations between short evaluations (0: only at the end)
-  eval_simulators: 16      # validation simulators x 1 trial per check
+  eval_every: 15           # iterations between short evaluations (0: only at the end)
+  eval_simulators: 32      # validation simulators x 1 trial per check
   eval_seed: 2024          # the checks' simulators (must differ from evaluation.seed: no test-set selection)
   keep_best: true          # the final protocol evaluates the best-checked controller (best.pt), not the last
   check_start: true        # also check the untrained controller (frame 0); with keep_best a kept one must beat it
   checkpoint_every: 1      # iterations between checkpoints
-  max_wall_hours: 2.0      # stop (checkpointed, resumable) after this long
+  max_wall_hours: 1.0      # stop (checkpointed, resumable) after this long
 
 evaluation:                # the final protocol (paper Tables 6/7): unseen simulators x trials
   num_simulators: 20

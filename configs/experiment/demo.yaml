@@ -10,6 +10,7 @@ env:
     resolutions: [64]
 algo:
   agent:
+    actor_delay: 0           # the default's critic warm-up is longer than the whole run
     actor_cells: [128, 128]
     critic_cells: [128, 128]
     encoder_cells: [128, 128]

@@ -7,6 +7,7 @@ env:
     resolutions: [64]
 algo:
   agent:
+    actor_delay: 0           # the default's critic warm-up is longer than the whole run
     context_length: 4
     latent_dim: 4
     actor_cells: [32, 32]
