@@ -81,8 +81,9 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     # learner's own episodes are logged from the second on, apart from the demonstrator's
     assert [s for s, _ in scalars(run_dir, "train/demo_return")] == [40, 80, 120, 160]
     assert [s for s, _ in scalars(run_dir, "train/episode_return")] == [80, 120, 160]
-    demos = dict(scalars(run_dir, "train/bc_demos"))
-    assert demos[40] == 1.0 and all(0.0 < demos[s] < 1.0 for s in (80, 120, 160))
+    # the default does not clone them (bc_weight 0), so no batch counts demonstrations for cloning
+    # (the run with cloning below checks the fraction)
+    assert [v for _, v in scalars(run_dir, "train/bc_demos")] == [0.0] * 4
     # eval_every=2, and train.check_start checks the untrained controller (the scripted one) at frame 0
     assert [s for s, _ in scalars(run_dir, "eval/metric")] == [0, 80, 160]
     offline = list((run_dir / "wandb").rglob("offline-run-*"))
@@ -92,7 +93,8 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
 
     ckpt = load_checkpoint(run_dir / "checkpoint.pt")
     assert ckpt["iteration"] == 4 and ckpt["frames"] == 160
-    assert ckpt["config"]["env"]["residual"] == {"base": "scripted", "scale": 0.3, "observe_base": True}
+    assert ckpt["config"]["env"]["residual"] == {"base": "scripted", "scale": 0.01, "observe_base": True,
+                                                 "choose_target": True}
     # keep_best: the final protocol evaluates the best-checked controller, checked on validation simulators
     best = load_checkpoint(run_dir / "best.pt")
     checks = dict(scalars(run_dir, "eval/metric"))
