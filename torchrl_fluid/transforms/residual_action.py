@@ -38,8 +38,8 @@ component, in [-1, 1], which the transform hands to the base as
 reads it on an episode's first action and goes for another ball when it is
 > 0). The agent so learns the base's one discrete decision, which ball to
 scoop, beside the corrections: on the evaluation protocol the scripted scoop
-lifts 1.08 balls going for the nearest floating ball and 1.22 going for the
-second nearest, and neither choice is best everywhere.
+lifts 1.08 balls going for the nearest floating ball and 1.17 to 1.33 going for
+another (docs/results.md), and no one choice is best everywhere.
 """
 from __future__ import annotations
 
