@@ -13,6 +13,9 @@ from tensordict.nn import TensorDictModuleBase
 
 from ..sim.scripted import ScriptedScoop
 
+#: The entry a learner writes the target choice to (see ScriptedScoopPolicy).
+TARGET_CHOICE_KEY = "target_choice"
+
 IN_KEYS = ["spoon", "balls", "ball_mask", "task", "step_count",
            ("sim_params", "ball_radius"), ("sim_params", "spoon_shape"), ("sim_params", "pool_box")]
 
@@ -40,7 +43,7 @@ class ScriptedScoopPolicy(TensorDictModuleBase):
     in_keys = IN_KEYS
     out_keys = ["action"]
 
-    def __init__(self, batch_size: int, acceleration_bounds, choice_key: str = "target_choice"):
+    def __init__(self, batch_size: int, acceleration_bounds, choice_key: str = TARGET_CHOICE_KEY):
         super().__init__()
         self.choice_key = choice_key
         self.batch_size = int(batch_size)

@@ -17,6 +17,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
 from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
+from ..envs.scripted import TARGET_CHOICE_KEY
 from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
@@ -117,7 +118,7 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
     # observe_base: the base's action is an observation the agent reads (absent in configs older than it: off)
     base_key = BASE_ACTION_KEY if bool(cfg.get("observe_base", False)) else None
     # choose_target: one more action component, which ball the scripted scoop goes for (absent: off)
-    choice_key = "target_choice" if bool(cfg.get("choose_target", False)) else None
+    choice_key = TARGET_CHOICE_KEY if bool(cfg.get("choose_target", False)) else None
     return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]), base_key=base_key,
                           choice_key=choice_key)
 
