@@ -7,7 +7,8 @@
 
 Reads each run folder's ``results.json`` (a training recipe's final protocol,
 or ``recipes/evaluate.py``'s) and CSV log; writes ``compare.md`` (the table
-with each run's frames and training hours) and a PNG with one line per run.
+with each run's frames and training hours, then each method paired with
+``paired_against``'s run on the same simulators) and a PNG with one line per run.
 """
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_fluid.training.compare import comparison_rows, results_markdown
+from torchrl_fluid.envs import paired_table
+from torchrl_fluid.training.compare import comparison_rows, paired_rows, results_markdown
 from torchrl_fluid.training.plots import plot_runs
 
 
@@ -30,10 +32,14 @@ def main(cfg: DictConfig) -> None:
         raise ValueError("give the runs to compare as runs={label: run folder, ...}")
     rows = comparison_rows(runs)
     table = results_markdown(rows)
+    pairs = paired_rows(rows, against=cfg.paired_against) if cfg.paired_against else []
+    if pairs:  # each method against the baseline on the same simulators
+        table += "\n\n" + paired_table(pairs)
     (out_dir / "compare.md").write_text(table + "\n")
     png = plot_runs(runs, list(cfg.curves), out_dir / cfg.out, title=cfg.title)
     print(table)
-    print(json.dumps({"out_dir": str(out_dir), "curves": str(png) if png else None, "rows": rows}))
+    brief = [{k: v for k, v in r.items() if k not in ("values", "simulators")} for r in rows]
+    print(json.dumps({"out_dir": str(out_dir), "curves": str(png) if png else None, "rows": brief, "paired": pairs}))
 
 
 if __name__ == "__main__":

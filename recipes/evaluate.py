@@ -21,7 +21,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import comparison_table, evaluate, record_episode
+from torchrl_fluid.envs import can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import load_trained, make_base_env, make_scripted_policy
 
@@ -71,13 +71,17 @@ def main(cfg: DictConfig) -> None:
             rows.append(res)
         per_setting[setting] = rows
         results.extend(rows)
-    text = [comparison_table(results), ""]
+    # each trained controller against the scripted one, on the same simulators of each setting
+    pairs = [paired_difference(r, rows[-1]) for rows in per_setting.values() if cfg.scripted
+             for r in rows[:-1] if can_pair(r, rows[-1])]
+    text = [comparison_table(results), ""] + ([paired_table(pairs), ""] if pairs else [])
     for r in results:
         text += [f"### {r.label}", "", r.table(), ""]
     (run_dir / "results.md").write_text("\n".join(text))
     (run_dir / "results.json").write_text(json.dumps([r.summary() for r in results], indent=2))
     print(comparison_table(results))
-    print(json.dumps({"run_dir": str(run_dir), "results": [r.summary() for r in results]}))
+    brief = [{k: v for k, v in r.summary().items() if k not in ("values", "simulators")} for r in results]
+    print(json.dumps({"run_dir": str(run_dir), "results": brief, "paired": pairs}))
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import comparison_table, evaluate, record_episode
+from torchrl_fluid.envs import can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_behaviour_policy,
                                     make_buffer, make_collector, make_env, make_scripted_policy, plot_curves,
@@ -220,10 +220,16 @@ def train(cfg: DictConfig) -> dict:
         tag = ",".join(f"{k}={v}" for k, v in OmegaConf.to_container(setting).items())
         results.append(run_protocol(int(ev.num_simulators), int(ev.trials), f"{cfg.variant} [{tag}]", eval_policy, tenv))
     table = comparison_table(results)
-    (run_dir / "results.md").write_text(table + "\n\n" + results[0].table() + "\n")
+    # the trained controller against the scripted one on the same simulators, simulator by simulator
+    scripted = [r for r in results if r.label == "scripted" and can_pair(results[0], r)]
+    pairs = [paired_difference(results[0], scripted[0])] if scripted else []
+    text = [table, ""] + ([paired_table(pairs), ""] if pairs else [])
+    for r in results:
+        text += [f"### {r.label}", "", r.table(), ""]
+    (run_dir / "results.md").write_text("\n".join(text))
     summary = {"run_dir": str(run_dir), "iterations": iteration, "selected_iteration": selected,
                "best_check": best[0] if best else None, "frames": frames,
-               "train_hours": round(train_hours, 3), "results": [r.summary() for r in results]}
+               "train_hours": round(train_hours, 3), "results": [r.summary() for r in results], "paired": pairs}
     (run_dir / "results.json").write_text(json.dumps(summary, indent=2))
     logger.log_scalars({f"final/{r.label}": r.mean for r in results}, step=frames)
 
@@ -243,7 +249,8 @@ def train(cfg: DictConfig) -> dict:
     summary["curves"] = str(png) if png else None
     logger.finish()
     print(table)
-    print(json.dumps(summary))
+    brief = [{k: v for k, v in r.items() if k not in ("values", "simulators")} for r in summary["results"]]
+    print(json.dumps({**summary, "results": brief}))
     return summary
 
 

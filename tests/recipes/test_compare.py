@@ -9,14 +9,19 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_fluid.training import RunLogger, comparison_rows, plot_runs, read_scalars, results_markdown
+from torchrl_fluid.training import RunLogger, comparison_rows, paired_rows, plot_runs, read_scalars, results_markdown
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def summary(label, mean, std=0.1, sims=20, trials=3):
-    return {"label": label, "metric": "balls_scooped", "mean": mean, "std_over_simulators": std, "stderr": std / 4,
-            "num_simulators": sims, "trials": trials}
+def summary(label, mean, std=0.1, sims=20, trials=3, values=None):
+    out = {"label": label, "metric": "balls_scooped", "mean": mean, "std_over_simulators": std, "stderr": std / 4,
+           "num_simulators": sims, "trials": trials}
+    if values is not None:  # what results.json holds since per-episode values are kept
+        out["values"] = values
+        solver = "sph" if "[sph]" in label else "mpm"
+        out["simulators"] = [{"solver": solver, "gravity": 10.0 * (i + 1)} for i in range(len(values))]
+    return out
 
 
 def fake_run(run_dir: Path, variant: str, mean: float, frames: int, with_scripted: bool) -> Path:
@@ -73,3 +78,28 @@ def test_compare_recipe_writes_the_table_and_the_figure(runs, tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "recipes" / "compare.py"), f"hydra.run.dir={out}"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert bad.returncode != 0 and "runs={label: run folder" in bad.stderr
+
+
+def test_methods_pair_with_the_baseline_met_on_the_same_simulators(tmp_path):
+    def write(name, results):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps({"frames": 1200, "train_hours": 0.1, "results": results}))
+        return tmp_path / name
+
+    two = [[2.0, 1.0], [1.0, 1.0]]
+    runs = {"meta-RL": write("meta", [summary("meta_sac", 1.25, sims=2, trials=2, values=two),
+                                      summary("scripted", 1.0, sims=2, trials=2, values=[[1.0, 1.0], [1.0, 1.0]])]),
+            "old": write("old", [summary("sac_random", 0.5, sims=2, trials=2)]),  # written without values
+            "transfer": write("sph", [summary("meta_sac [sph]", 0.5, sims=2, trials=2, values=[[1.0, 0.0], [0.0, 1.0]]),
+                                      summary("scripted [sph]", 1.0, sims=2, trials=2, values=[[1.0, 1.0], [1.0, 1.0]])])}
+    pairs = paired_rows(comparison_rows(runs))
+    # the SPH row pairs with the scripted SPH row, not the 64^2 one; the run without values is left out
+    assert [(p["a"], p["b"]) for p in pairs] == [("meta-RL", "scripted"), ("transfer", "scripted [sph]")]
+    assert pairs[0]["mean_difference"] == pytest.approx(0.25) and pairs[0]["simulators_above"] == 1
+    assert pairs[1]["mean_difference"] == pytest.approx(-0.5) and pairs[1]["simulators_below"] == 2
+    out = tmp_path / "cmp"
+    spec = "{" + ", ".join(f"{k}: {v}" for k, v in runs.items()) + "}"
+    proc = subprocess.run([sys.executable, str(ROOT / "recipes" / "compare.py"), f"runs={spec}", "curves=[]",
+                           f"hydra.run.dir={out}"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| meta-RL | scripted | balls_scooped | +0.250 |" in (out / "compare.md").read_text()

@@ -119,7 +119,18 @@ def test_scoop_recipe_end_to_end_logs_checkpoint_video_curves(full_run):
     video = Path(summary["video"])
     assert video.is_file() and video.stat().st_size > 1000
     assert Path(summary["curves"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "| meta_sac | balls_scooped |" in (run_dir / "results.md").read_text()
+    text = (run_dir / "results.md").read_text()
+    assert "| meta_sac | balls_scooped |" in text and "### scripted" in text
+    # the trained controller paired with the scripted one on the same simulators, and the episodes kept for it
+    assert "| meta_sac | scripted | balls_scooped |" in text
+    kept = json.loads((run_dir / "results.json").read_text())
+    pair = kept["paired"][0]
+    n, trials = kept["results"][0]["num_simulators"], kept["results"][0]["trials"]
+    assert (pair["a"], pair["b"]) == ("meta_sac", "scripted")
+    assert pair["simulators_above"] + pair["simulators_below"] + pair["simulators_level"] == n
+    assert all(len(r["values"]) == n and len(r["simulators"]) == n for r in kept["results"])
+    mean_diff = (sum(map(sum, kept["results"][0]["values"])) - sum(map(sum, kept["results"][1]["values"]))) / (n * trials)
+    assert pair["mean_difference"] == pytest.approx(mean_diff, abs=1e-3)
 
 
 def test_resumed_run_continues_with_the_same_losses(work, encoder, full_run):
@@ -171,6 +182,8 @@ def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_ru
     # the run kept a best-checked controller: evaluating its checkpoint.pt says that this is the last one
     assert f"its results.json reports the kept one, {full_dir / 'best.pt'}" in summary["_stdout"]
     assert all(r["num_simulators"] == 2 and r["trials"] == 1 for r in summary["results"])
+    # both met the same two simulators, so they are paired
+    assert [(p["a"], p["b"]) for p in summary["paired"]] == [("tiny [train]", "scripted [train]")]
     assert (run_dir / "results.md").is_file() and (run_dir / "videos" / "tiny_train.mp4").stat().st_size > 1000
 
 

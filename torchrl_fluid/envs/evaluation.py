@@ -43,9 +43,22 @@ class EvaluationResult:
         return self.std_over_simulators / math.sqrt(n) if n > 1 else 0.0
 
     def summary(self) -> dict:
+        """The JSON form: the statistics, and the per-episode values and simulators they came from
+        (so a later comparison can pair two methods' scores simulator by simulator)."""
         return {"label": self.label, "metric": self.metric_name, "mean": round(self.mean, 4),
                 "std_over_simulators": round(self.std_over_simulators, 4), "stderr": round(self.stderr, 4),
-                "num_simulators": int(self.values.shape[0]), "trials": int(self.values.shape[1])}
+                "num_simulators": int(self.values.shape[0]), "trials": int(self.values.shape[1]),
+                "values": [[round(float(v), 4) for v in row] for row in self.values.tolist()],
+                "simulators": self.simulators}
+
+    @classmethod
+    def from_summary(cls, summary: dict) -> "EvaluationResult":
+        """Back from :meth:`summary` (a ``results.json`` entry); it must hold the per-episode ``values``."""
+        if "values" not in summary:
+            raise ValueError(f"the result {summary.get('label', '?')!r} has no per-episode 'values' (written "
+                             "before they were kept); rerun its evaluation to pair it with another")
+        return cls(summary["metric"], torch.tensor(summary["values"], dtype=torch.float32),
+                   list(summary.get("simulators", [])), label=summary.get("label", ""))
 
     def table(self) -> str:
         """A Markdown table: one row per simulator, then the mean +- spread."""
@@ -75,6 +88,58 @@ def comparison_table(results: list[EvaluationResult]) -> str:
     for r in results:
         lines.append(f"| {r.label} | {r.metric_name} | {r.mean:.3f} | {r.std_over_simulators:.3f} | "
                      f"{r.values.shape[0]} x {r.values.shape[1]} |")
+    return "\n".join(lines)
+
+
+def _unpairable(a: EvaluationResult, b: EvaluationResult) -> str:
+    """Why ``a`` and ``b`` cannot be paired simulator by simulator ('' when they can)."""
+    if a.metric_name != b.metric_name:
+        return f"different metrics ({a.metric_name!r}, {b.metric_name!r})"
+    if a.values.shape != b.values.shape:
+        return (f"{tuple(a.values.shape)} against {tuple(b.values.shape)} simulators x trials; "
+                "run both with the same protocol")
+    if a.simulators != b.simulators:
+        return "they were evaluated on different simulators (another protocol seed, distribution or setting)"
+    return ""
+
+
+def can_pair(a: EvaluationResult, b: EvaluationResult) -> bool:
+    """Whether :func:`paired_difference` applies: same metric, simulators and trials."""
+    return not _unpairable(a, b)
+
+
+def paired_difference(a: EvaluationResult, b: EvaluationResult) -> dict:
+    """``a`` minus ``b`` on the same simulators, paired simulator by simulator.
+
+    Two methods evaluated with the same protocol seed face the same unseen
+    simulators, so the per-simulator difference removes the simulators' own
+    spread (an easy simulator is easy for both). Returns the mean difference,
+    its standard error over simulators, and on how many simulators ``a``
+    scored above, below and level with ``b``.
+
+    Raises:
+        ValueError: when the two were not run on the same simulators and trials.
+    """
+    why = _unpairable(a, b)
+    if why:
+        raise ValueError(f"cannot pair {a.label!r} with {b.label!r}: {why}")
+    diff = a.values.mean(1) - b.values.mean(1)
+    n = diff.numel()
+    stderr = float(diff.std(unbiased=True)) / math.sqrt(n) if n > 1 else 0.0
+    return {"a": a.label, "b": b.label, "metric": a.metric_name, "mean_difference": round(float(diff.mean()), 4),
+            "stderr": round(stderr, 4), "simulators_above": int((diff > 1e-9).sum()),
+            "simulators_below": int((diff < -1e-9).sum()), "simulators_level": int((diff.abs() <= 1e-9).sum()),
+            "episodes_a": round(float(a.values.sum()), 4), "episodes_b": round(float(b.values.sum()), 4)}
+
+
+def paired_table(pairs: list[dict]) -> str:
+    """Rows of :func:`paired_difference` as a Markdown table."""
+    lines = ["| method | against | metric | mean difference | stderr (paired) | simulators above / below / level | total |",
+             "|---|---|---|---|---|---|---|"]
+    for p in pairs:
+        lines.append(f"| {p['a']} | {p['b']} | {p['metric']} | {p['mean_difference']:+.3f} | {p['stderr']:.3f} | "
+                     f"{p['simulators_above']} / {p['simulators_below']} / {p['simulators_level']} | "
+                     f"{p['episodes_a']:g} vs {p['episodes_b']:g} |")
     return "\n".join(lines)
 
 
