@@ -19,7 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_fluid.envs import paired_table
+from torchrl_fluid.envs import paired_table, without_episodes
 from torchrl_fluid.training.compare import comparison_rows, paired_rows, results_markdown
 from torchrl_fluid.training.plots import plot_runs
 
@@ -38,7 +38,7 @@ def main(cfg: DictConfig) -> None:
     (out_dir / "compare.md").write_text(table + "\n")
     png = plot_runs(runs, list(cfg.curves), out_dir / cfg.out, title=cfg.title)
     print(table)
-    brief = [{k: v for k, v in r.items() if k not in ("values", "simulators")} for r in rows]
+    brief = [without_episodes(r) for r in rows]
     print(json.dumps({"out_dir": str(out_dir), "curves": str(png) if png else None, "rows": brief, "paired": pairs}))
 
 

@@ -21,7 +21,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode
+from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
+                                without_episodes)
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import load_trained, make_base_env, make_scripted_policy
 
@@ -80,7 +81,7 @@ def main(cfg: DictConfig) -> None:
     (run_dir / "results.md").write_text("\n".join(text))
     (run_dir / "results.json").write_text(json.dumps([r.summary() for r in results], indent=2))
     print(comparison_table(results))
-    brief = [{k: v for k, v in r.summary().items() if k not in ("values", "simulators")} for r in results]
+    brief = [without_episodes(r.summary()) for r in results]
     print(json.dumps({"run_dir": str(run_dir), "results": brief, "paired": pairs}))
 
 

@@ -29,7 +29,8 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode
+from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
+                                without_episodes)
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_behaviour_policy,
                                     make_buffer, make_collector, make_env, make_scripted_policy, plot_curves,
@@ -249,7 +250,7 @@ def train(cfg: DictConfig) -> dict:
     summary["curves"] = str(png) if png else None
     logger.finish()
     print(table)
-    brief = [{k: v for k, v in r.items() if k not in ("values", "simulators")} for r in summary["results"]]
+    brief = [without_episodes(r) for r in summary["results"]]
     print(json.dumps({**summary, "results": brief}))
     return summary
 

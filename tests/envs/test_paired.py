@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from torchrl_fluid.envs import EvaluationResult, can_pair, paired_difference, paired_table
+from torchrl_fluid.envs import EvaluationResult, can_pair, paired_difference, paired_table, without_episodes
 
 SIMS = [{"solver": "mpm", "resolution": 64, "gravity": g, "stiffness": 700.0, "density_ratio": [0.9, 1.1]}
         for g in (20.0, 40.0, 60.0)]
@@ -48,6 +48,8 @@ def test_a_summary_round_trips_through_json_with_its_episodes():
     back = EvaluationResult.from_summary(json.loads(json.dumps(a.summary())))
     assert torch.equal(back.values, a.values) and back.simulators == SIMS and back.label == "learned"
     assert can_pair(back, a)
+    brief = without_episodes(a.summary())  # what the recipes print: the statistics only
+    assert "values" not in brief and "simulators" not in brief and brief["mean"] == pytest.approx(a.mean, abs=1e-4)
     old = {k: v for k, v in a.summary().items() if k != "values"}  # a results.json from before values were kept
     with pytest.raises(ValueError, match="no per-episode 'values'"):
         EvaluationResult.from_summary(old)

@@ -7,7 +7,8 @@ hand-designed baseline policy, :mod:`.evaluation` the paper's protocol.
 """
 from .base import FluidScoopEnv2D
 from .distribution import SimulatorDistribution
-from .evaluation import EvaluationResult, comparison_table, can_pair, evaluate, paired_difference, paired_table, record_episode
+from .evaluation import (EvaluationResult, can_pair, comparison_table, evaluate, paired_difference, paired_table,
+                         record_episode, without_episodes)
 from .registry import ENVS, make_env
 from .rewards import SCOOP_REWARD, TARGETED_SCOOP_REWARD, ScoopRewardConfig, scoop_reward, targeted_scoop_reward
 from .scoop import Scoop2D, TargetedScoop2D
@@ -17,5 +18,5 @@ __all__ = [
     "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS",
     "ScoopRewardConfig", "SCOOP_REWARD", "TARGETED_SCOOP_REWARD", "scoop_reward", "targeted_scoop_reward",
     "ScriptedScoopPolicy", "evaluate", "record_episode", "EvaluationResult", "comparison_table",
-    "can_pair", "paired_difference", "paired_table",
+    "can_pair", "paired_difference", "paired_table", "without_episodes",
 ]

@@ -74,6 +74,11 @@ class EvaluationResult:
         return "\n".join(lines)
 
 
+def without_episodes(summary: dict) -> dict:
+    """A :meth:`EvaluationResult.summary` without its per-episode values and simulators (for printing)."""
+    return {k: v for k, v in summary.items() if k not in ("values", "simulators")}
+
+
 def _fmt(v):
     if isinstance(v, float):
         return f"{v:.3g}"
