@@ -6,6 +6,7 @@
 #     bash recipes/cpu_results.sh                 # FRAMES=48000 HOURS=1.6 by default
 #     FRAMES=240000 HOURS=2 RUNS="scoop/meta_sac" bash recipes/cpu_results.sh
 #     SCRIPTED=0 ...                              # skip the scripted baseline (already measured)
+#     EXTRA="train.keep_best=false train.eval_every=10" ...   # more overrides for every run
 #
 # Every run gets the same frame budget (FRAMES env steps, HOURS as a wall-clock cap), one torch and one
 # Taichi thread, and the same pretrained velocity encoder; the six run at once, so on a 2-core machine
@@ -25,6 +26,8 @@ fi
 
 common=(encoder.path="$PWD/$ENCODER" torch_threads=1 taichi.num_threads=1 train.total_frames="$FRAMES"
         train.max_wall_hours="$HOURS" train.eval_every=5)
+read -r -a extra <<< "${EXTRA:-}"
+common+=("${extra[@]}")
 pids=()
 for run in $RUNS; do
   bench=${run%%/*}; variant=${run##*/}
