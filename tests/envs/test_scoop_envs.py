@@ -7,7 +7,8 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_fluid
-from torchrl_fluid.envs import ScriptedScoopPolicy, make_env
+from torchrl_fluid.envs import (EvaluationResult, ScriptedScoopPolicy, make_env, protocol_start_layouts, start_layouts,
+                                successes_by_layout, targeted_layout_statistics)
 from torchrl_fluid.sim import MPMSimulator2D
 
 SMALL = dict(distribution={"resolutions": (64,)}, obs_grid=(16, 16))
@@ -288,3 +289,55 @@ def test_task_reorder_and_trajectory_her_on_targeted_scoop():
         assert torch.equal(new["next", "reward"][k], env.reward_fn(new["next"][k], g.expand(trajs.shape[1], -1)))
         # the same trajectory under g pays more than under the task it was collected with
         assert float(new["next", "reward"][k].sum()) > float(old_return.max())
+
+
+def _layout_td(x, ratio, task, width=0.2, thickness=0.025, radius=0.03):
+    """A hand-made TargetedScoop2D reset: one scene, balls at ``x`` with density ratios ``ratio``."""
+    n = len(x)
+    balls = torch.zeros(1, n, 6)
+    balls[0, :, 0] = torch.tensor(x)
+    return TensorDict({"balls": balls, "ball_mask": torch.ones(1, n, dtype=torch.bool),
+                       "task": torch.tensor([task], dtype=torch.float32),
+                       "sim_params": {"ball_radius": torch.full((1, n), radius),
+                                      "density_ratio": torch.tensor([ratio]),
+                                      "spoon_shape": torch.tensor([[width, 0.08, 0.0, 0.15, thickness]])}},
+                      batch_size=[1])
+
+
+def test_start_layouts_tell_when_one_pass_can_hold_both_good_balls():
+    # good balls 0.10 apart, both floating: 0.10 + 2 x 0.03 = 0.16 <= 0.2 - 0.025 fits the bowl
+    f = start_layouts(_layout_td([0.30, 0.40, 0.70], [0.8, 0.9, 0.7], [1, 1, 0]))
+    assert f["gap"].item() == pytest.approx(0.10, abs=1e-6)
+    assert f["both_float"].item() and f["pairable"].item() and not f["bad_between"].item()
+    # 0.12 apart: 0.18 > 0.175 no longer fits; a floating bad ball between them is reported
+    f = start_layouts(_layout_td([0.30, 0.42, 0.36], [0.8, 0.9, 0.7], [1, 1, 0]))
+    assert not f["pairable"].item() and f["bad_between"].item()
+    # a good ball heavier than water rests on the floor: not pairable however close; a sunk bad one is not "between"
+    f = start_layouts(_layout_td([0.30, 0.38, 0.34], [0.8, 1.1, 1.2], [1, 1, 0]))
+    assert not f["both_float"].item() and not f["pairable"].item() and not f["bad_between"].item()
+    with pytest.raises(ValueError, match="exactly 2 good balls"):
+        start_layouts(_layout_td([0.3, 0.5, 0.7], [0.8, 0.8, 0.8], [1, 0, 0]))
+
+
+def test_targeted_layout_statistics_cover_the_protocol_episodes():
+    env = small_env("TargetedScoop2D")
+    stats = targeted_layout_statistics(env, num_simulators=3, trials=2, seed=5)
+    assert stats["episodes"] == 6
+    for key in ("both_float", "pairable_at_start", "both_float_bad_between"):
+        assert 0.0 <= stats[key] <= 1.0
+    assert stats["pairable_at_start"] <= stats["both_float"]
+    lo, mid, hi = stats["gap_quartiles"]
+    assert 0.0 < lo <= mid <= hi < 1.0
+    # the same protocol draws the same episodes
+    assert targeted_layout_statistics(env, num_simulators=3, trials=2, seed=5) == stats
+    layouts = protocol_start_layouts(env, num_simulators=3, trials=2, seed=5)
+    assert layouts["pairable"].shape == (3, 2)
+    assert float(layouts["both_float"].float().mean()) == pytest.approx(stats["both_float"], abs=1e-4)
+    # a result that succeeded everywhere: every episode counted once, in exactly one group
+    everywhere = EvaluationResult("success", torch.ones(3, 2))
+    groups = successes_by_layout(everywhere, layouts)
+    assert sum(g["episodes"] for g in groups.values()) == 6
+    assert all(g["successes"] == g["episodes"] for g in groups.values())
+    assert groups["pairable_at_start"]["episodes"] == int(layouts["pairable"].sum())
+    with pytest.raises(ValueError, match="same protocol"):
+        successes_by_layout(EvaluationResult("success", torch.ones(2, 3)), layouts)

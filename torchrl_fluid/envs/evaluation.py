@@ -148,6 +148,43 @@ def paired_table(pairs: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def protocol_resets(env, num_simulators: int, trials: int, seed: int, simulators: list | None = None):
+    """The protocol's episodes, B at a time: yields ``(jobs, reset tensordict)``.
+
+    ``num_simulators`` parameter sets are drawn once from the env's
+    distribution with ``seed``; each is reset ``trials`` times (a fresh layout
+    and task each time, from ``seed + 1``). ``jobs`` lists the (simulator,
+    trial) of each scene; a last, partial batch repeats its last simulator in
+    the spare scenes. ``simulators``, when given, is filled with each
+    simulator's parameters (the rows of :meth:`EvaluationResult.table`).
+    """
+    if not isinstance(num_simulators, int) or num_simulators < 1:
+        raise ValueError(f"num_simulators must be an int >= 1; got {num_simulators!r}")
+    if not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials must be an int >= 1; got {trials!r}")
+    return _protocol_batches(env, num_simulators, trials, seed, simulators)
+
+
+def _protocol_batches(env, num_simulators, trials, seed, simulators):
+    B = env.batch_size[0]
+    gen = torch.Generator().manual_seed(int(seed))
+    dist = env.distribution
+    params, variant = dist.sample(num_simulators, env.num_balls, env.num_balls, generator=gen)
+    jobs = [(s, t) for s in range(num_simulators) for t in range(trials)]
+    if simulators is not None:
+        for s in range(num_simulators):
+            solver, res = dist.variants[int(variant[s])]
+            simulators.append({"solver": solver, "resolution": res, "gravity": float(params.gravity[s]),
+                               "stiffness": float(params.stiffness[s]),
+                               "density_ratio": [float(x) for x in params.density_ratio[s, : env.num_balls]]})
+    env.set_seed(int(seed) + 1)
+    for start in range(0, len(jobs), B):
+        batch = jobs[start:start + B]
+        rows = torch.tensor([s for s, _ in batch] + [batch[-1][0]] * (B - len(batch)))
+        env.set_next_simulators(params.index(rows), variant[rows])
+        yield batch, env.reset()
+
+
 @torch.no_grad()
 def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int = 12345,
              label: str = "", progress: bool = False) -> EvaluationResult:
@@ -161,28 +198,10 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
     Returns:
         An :class:`EvaluationResult` with the per-episode metric at each episode's last step.
     """
-    if not isinstance(num_simulators, int) or num_simulators < 1:
-        raise ValueError(f"num_simulators must be an int >= 1; got {num_simulators!r}")
-    if not isinstance(trials, int) or trials < 1:
-        raise ValueError(f"trials must be an int >= 1; got {trials!r}")
-    B = env.batch_size[0]
-    gen = torch.Generator().manual_seed(int(seed))
-    dist = env.distribution
-    params, variant = dist.sample(num_simulators, env.num_balls, env.num_balls, generator=gen)
-    jobs = [(s, t) for s in range(num_simulators) for t in range(trials)]
-    values = torch.zeros(num_simulators, trials)
     simulators = []
-    for s in range(num_simulators):
-        solver, res = dist.variants[int(variant[s])]
-        simulators.append({"solver": solver, "resolution": res, "gravity": float(params.gravity[s]),
-                           "stiffness": float(params.stiffness[s]),
-                           "density_ratio": [float(x) for x in params.density_ratio[s, : env.num_balls]]})
-    env.set_seed(int(seed) + 1)
-    for start in range(0, len(jobs), B):
-        batch = jobs[start:start + B]
-        rows = torch.tensor([s for s, _ in batch] + [batch[-1][0]] * (B - len(batch)))
-        env.set_next_simulators(params.index(rows), variant[rows])
-        td = env.reset()
+    episodes = protocol_resets(env, num_simulators, trials, seed, simulators)
+    values = torch.zeros(num_simulators, trials)
+    for batch, td in episodes:
         for _ in range(env.max_steps):
             td = env.step(policy(td))
             if bool(td.get(("next", "done")).all()):
@@ -192,7 +211,8 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
         for k, (s, t) in enumerate(batch):
             values[s, t] = metric[k]
         if progress:
-            print(f"[evaluate] {label or 'policy'}: {min(start + B, len(jobs))}/{len(jobs)} episodes", flush=True)
+            print(f"[evaluate] {label or 'policy'}: {batch[-1][0] * trials + batch[-1][1] + 1}/{num_simulators * trials} "
+                  "episodes", flush=True)
     return EvaluationResult(env.metric_name, values, simulators, label=label)
 
 
