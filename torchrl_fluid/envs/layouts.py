@@ -69,9 +69,11 @@ def protocol_start_layouts(env, num_simulators: int = 20, trials: int = 3, seed:
 def targeted_layout_statistics(env, num_simulators: int = 20, trials: int = 3, seed: int = 12345) -> dict:
     """:func:`start_layouts` over the protocol's episodes (the env's distribution, ``seed``).
 
-    Returns the fraction of episodes with both good balls floating, with the
-    pair already fitting the bowl, and with a floating bad ball between them,
-    and the quartiles of the good balls' gap.
+    Returns the fraction of episodes with both good balls floating
+    (``both_float``), with the pair already fitting the bowl
+    (``pairable_at_start``), and with both floating and a floating bad ball
+    between them (``both_float_bad_between``), and the quartiles of the good
+    balls' gap.
     """
     episodes = num_simulators * trials
     cat = {k: v.flatten() for k, v in protocol_start_layouts(env, num_simulators, trials, seed).items()}
