@@ -201,6 +201,7 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
     simulators = []
     episodes = protocol_resets(env, num_simulators, trials, seed, simulators)
     values = torch.zeros(num_simulators, trials)
+    done = 0
     for batch, td in episodes:
         for _ in range(env.max_steps):
             td = env.step(policy(td))
@@ -210,9 +211,9 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
         metric = env.episode_metric(td.get("next"))
         for k, (s, t) in enumerate(batch):
             values[s, t] = metric[k]
+        done += len(batch)
         if progress:
-            print(f"[evaluate] {label or 'policy'}: {batch[-1][0] * trials + batch[-1][1] + 1}/{num_simulators * trials} "
-                  "episodes", flush=True)
+            print(f"[evaluate] {label or 'policy'}: {done}/{num_simulators * trials} episodes", flush=True)
     return EvaluationResult(env.metric_name, values, simulators, label=label)
 
 
