@@ -8,3 +8,4 @@ distribution:
   fixed: {}
   resolutions: [64]
   solvers: [mpm]
+  density_per: ball         # ball: one density ratio per ball; simulator: one per episode

@@ -26,7 +26,7 @@ def hydra_dir():
 
 
 def test_groups_exist():
-    assert options("env") == ["scoop2d", "targeted_scoop2d"]
+    assert options("env") == ["scoop2d", "targeted_scoop2d", "targeted_scoop2d_paper_density"]
     assert options("algo") == ["meta_sac", "sac"]
     assert set(options("experiment")) >= {"demo", "tiny", "sac_random", "sac_fixed", "no_her", "no_task_repr"}
     assert set(options("collector")) == {"single", "multi", "ray"}
@@ -47,8 +47,9 @@ def test_every_combination_composes(config_name):
         for o in overrides:
             group, option = o.split("=")
             if group == "env":
-                assert resolved["env"]["name"] == {"scoop2d": "Scoop2D", "targeted_scoop2d": "TargetedScoop2D"}[option]
-    assert len(core) == 2 * 2 * 2 * len(EXPERIMENTS)
+                assert resolved["env"]["name"] == {"scoop2d": "Scoop2D", "targeted_scoop2d": "TargetedScoop2D",
+                                                   "targeted_scoop2d_paper_density": "TargetedScoop2D"}[option]
+    assert len(core) == 3 * 2 * 2 * len(EXPERIMENTS)
 
 
 @pytest.mark.parametrize("config_name", ["pretrain_encoder", "evaluate", "render"])
@@ -76,6 +77,10 @@ def test_presets_change_what_they_name():
     assert fixed.env.distribution.fixed.gravity == 40.0 and fixed.evaluation.ranges == "paper"
     no_her = compose(config_name="targeted_scoop", overrides=["experiment=no_her"])
     assert not no_her.buffer.her and no_her.env.name == "TargetedScoop2D"
+    paper = compose(config_name="targeted_scoop", overrides=["env=targeted_scoop2d_paper_density"])
+    assert paper.env.name == "TargetedScoop2D" and paper.env.num_bad == 4 and paper.env.distribution.density_per == "simulator"
+    assert list(paper.env.distribution.ranges.fluid_solid_density) == [0.8, 1.6]
+    assert "density_ratio" not in paper.env.distribution.ranges and base.env.distribution.density_per == "ball"
     no_repr = compose(config_name="targeted_scoop", overrides=["experiment=no_task_repr"])
     assert not no_repr.algo.task_representation and no_repr.buffer.her
     tiny = compose(config_name="targeted_scoop", overrides=["experiment=tiny"])

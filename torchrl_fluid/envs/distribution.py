@@ -13,7 +13,7 @@ from typing import Mapping
 import torch
 
 from ..sim.scene2d import RESOLUTION_RANGE
-from ..sim.params import PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D
+from ..sim.params import DENSITY_PER, PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D
 
 # Fixed (non-drawn) values SceneParams2D.default accepts.
 FIXED_KEYS = ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape")
@@ -36,12 +36,18 @@ class SimulatorDistribution:
         resolutions: grid resolutions drawn per episode (paper: 128-192 for
             training, 512 for test).
         solvers: solver names drawn per episode ("mpm"; "sph" once registered).
+        density_per: ``"ball"`` (default) draws one density ratio per ball;
+            ``"simulator"`` one per episode, shared by its balls. With
+            ``ranges`` giving ``fluid_solid_density: [0.8, 1.6]`` in place of
+            ``density_ratio``, it is the literal reading of the paper's Table 6
+            (see :meth:`SceneParams2D.sample`).
     """
 
     ranges: dict = field(default_factory=lambda: dict(PAPER_TRAIN_RANGES))
     fixed: dict = field(default_factory=dict)
     resolutions: tuple = (128,)
     solvers: tuple = ("mpm",)
+    density_per: str = "ball"
 
     def __post_init__(self):
         self.ranges = {k: (float(v[0]), float(v[1])) for k, v in dict(self.ranges).items()}
@@ -64,6 +70,10 @@ class SimulatorDistribution:
                 raise ValueError(f"range {key} must have low <= high; got ({lo}, {hi})")
             if lo < vlo or hi > vhi:
                 raise ValueError(f"range {key}=({lo}, {hi}) must lie within the valid range [{vlo}, {vhi}]")
+        if "density_ratio" in self.ranges and "fluid_solid_density" in self.ranges:
+            raise ValueError("ranges must give density_ratio (ball/water) or fluid_solid_density (water/ball), not both")
+        if self.density_per not in DENSITY_PER:
+            raise ValueError(f"density_per must be one of {DENSITY_PER}; got {self.density_per!r}")
         for key in self.fixed:
             if key not in FIXED_KEYS:
                 raise ValueError(f"unknown fixed parameter {key!r}; valid keys: {list(FIXED_KEYS)}")
@@ -89,7 +99,7 @@ class SimulatorDistribution:
                ) -> tuple[SceneParams2D, torch.Tensor]:
         """Draw ``n`` scenes' parameters and their variant indices (into :attr:`variants`)."""
         params = SceneParams2D.sample(n, generator=generator, max_balls=max_balls, num_balls=num_balls,
-                                      ranges=self.ranges, **self.fixed)
+                                      ranges=self.ranges, density_per=self.density_per, **self.fixed)
         variant = torch.randint(len(self.variants), (n,), generator=generator)
         return params, variant
 
@@ -101,9 +111,10 @@ class SimulatorDistribution:
         if isinstance(cfg, SimulatorDistribution):
             return cfg
         cfg = dict(cfg)
-        unknown = set(cfg) - {"ranges", "fixed", "resolutions", "solvers"}
+        unknown = set(cfg) - {"ranges", "fixed", "resolutions", "solvers", "density_per"}
         if unknown:
-            raise ValueError(f"unknown simulator-distribution keys {sorted(unknown)}; valid: ranges, fixed, resolutions, solvers")
+            raise ValueError(f"unknown simulator-distribution keys {sorted(unknown)}; "
+                             "valid: ranges, fixed, resolutions, solvers, density_per")
         return cls(**cfg)
 
 

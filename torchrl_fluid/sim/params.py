@@ -18,6 +18,9 @@ VALID_RANGES: dict[str, tuple[float, float]] = {
     "gravity": (0.0, 100.0),  # paper: 10-70 (MPM), 30-50 (SPH)
     "stiffness": (50.0, 5000.0),  # paper's "Young's modulus": 500-1000
     "density_ratio": (0.2, 3.0),  # ball density / water density (paper, as fluid/solid: 0.5-1.6)
+    # the paper's own quantity, water over ball density: a range of it is drawn uniformly
+    # in fluid/solid and stored as density_ratio = 1 / value (so the same bounds, inverted)
+    "fluid_solid_density": (1.0 / 3.0, 5.0),
     "ball_radius": (0.005, 0.1),  # in domain units (the tank is the unit square)
     "spoon_width": (0.06, 0.5),
     "spoon_height": (0.02, 0.25),
@@ -41,6 +44,9 @@ PAPER_TRAIN_RANGES: dict[str, tuple[float, float]] = {
     "density_ratio": (0.625, 1.25),
     "spoon_shear": (-0.5, 0.5),
 }
+
+# How many density draws a scene gets: one per ball, or one per simulator (shared by its balls).
+DENSITY_PER = ("ball", "simulator")
 
 DEFAULT_BALL_RADIUS = 0.03
 DEFAULT_SPOON_SHAPE = (0.2, 0.08, 0.0, 0.15, 0.025)  # width, height, shear, flare, thickness
@@ -131,18 +137,31 @@ class SceneParams2D:
         max_balls: int = 6,
         num_balls: int = 5,
         ranges: Mapping[str, tuple[float, float]] | None = None,
+        density_per: str = "ball",
         **fixed,
     ) -> "SceneParams2D":
         """Draw each parameter uniformly from ``ranges`` (default: the paper's training ranges).
 
         Keys of ``ranges``: gravity, stiffness, density_ratio, ball_radius and
         the ``spoon_*`` shape keys; a key that is absent keeps its default.
+        ``fluid_solid_density`` instead of ``density_ratio`` draws the paper's
+        quantity (water over ball density) uniformly and stores its inverse:
+        the paper's 0.8-1.6 so makes 25% of draws sink, against 40% for
+        ``density_ratio`` drawn uniformly in 0.625-1.25.
+        ``density_per``: ``"ball"`` (the default) draws one density per ball;
+        ``"simulator"`` one per scene, shared by all its balls (the paper lists
+        the density ratio among a simulator's parameters).
         ``fixed`` overrides :meth:`default`'s scalars.
         """
         ranges = dict(PAPER_TRAIN_RANGES if ranges is None else ranges)
         unknown = set(ranges) - set(VALID_RANGES)
         if unknown:
             raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES)}")
+        if "density_ratio" in ranges and "fluid_solid_density" in ranges:
+            raise ValueError("give a range for density_ratio (ball/water) or for fluid_solid_density "
+                             "(water/ball), not both; they draw the same parameter")
+        if density_per not in DENSITY_PER:
+            raise ValueError(f"density_per must be one of {DENSITY_PER}; got {density_per!r}")
         p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
 
         def draw(key, shape):
@@ -155,8 +174,14 @@ class SceneParams2D:
             p.gravity = draw("gravity", (n,))
         if "stiffness" in ranges:
             p.stiffness = draw("stiffness", (n,))
+        density_shape = (n, max_balls) if density_per == "ball" else (n, 1)
         if "density_ratio" in ranges:
-            p.density_ratio = draw("density_ratio", (n, max_balls))
+            p.density_ratio = draw("density_ratio", density_shape).expand(n, max_balls).clone()
+        elif "fluid_solid_density" in ranges:
+            lo, hi = ranges["fluid_solid_density"]
+            if lo <= 0:
+                raise ValueError(f"range for fluid_solid_density must be positive; got {(lo, hi)}")
+            p.density_ratio = (1.0 / draw("fluid_solid_density", density_shape)).expand(n, max_balls).clone()
         if "ball_radius" in ranges:
             p.ball_radius = draw("ball_radius", (n, max_balls))
         for col, key in enumerate(SPOON_SHAPE_KEYS):
