@@ -13,7 +13,7 @@ from typing import Mapping
 import torch
 
 from ..sim.scene2d import RESOLUTION_RANGE
-from ..sim.params import DENSITY_PER, PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D
+from ..sim.params import PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D, check_density_draw
 
 # Fixed (non-drawn) values SceneParams2D.default accepts.
 FIXED_KEYS = ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape")
@@ -70,10 +70,7 @@ class SimulatorDistribution:
                 raise ValueError(f"range {key} must have low <= high; got ({lo}, {hi})")
             if lo < vlo or hi > vhi:
                 raise ValueError(f"range {key}=({lo}, {hi}) must lie within the valid range [{vlo}, {vhi}]")
-        if "density_ratio" in self.ranges and "fluid_solid_density" in self.ranges:
-            raise ValueError("ranges must give density_ratio (ball/water) or fluid_solid_density (water/ball), not both")
-        if self.density_per not in DENSITY_PER:
-            raise ValueError(f"density_per must be one of {DENSITY_PER}; got {self.density_per!r}")
+        check_density_draw(self.ranges, self.density_per)
         for key in self.fixed:
             if key not in FIXED_KEYS:
                 raise ValueError(f"unknown fixed parameter {key!r}; valid keys: {list(FIXED_KEYS)}")

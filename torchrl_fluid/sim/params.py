@@ -65,6 +65,22 @@ def check_range(name: str, value: torch.Tensor, low: float, high: float, mask: t
         raise ValueError(f"{name} must lie in [{low}, {high}]; got {v[bad].flatten()[:4].tolist()}")
 
 
+def check_density_draw(ranges: Mapping[str, tuple[float, float]], density_per: str) -> None:
+    """Raise ValueError unless ``ranges`` and ``density_per`` describe one valid density draw.
+
+    ``density_ratio`` (ball/water) and ``fluid_solid_density`` (water/ball) draw the same
+    parameter, so at most one may be given; the latter is inverted, so it must be positive;
+    ``density_per`` must name one of :data:`DENSITY_PER`.
+    """
+    if "density_ratio" in ranges and "fluid_solid_density" in ranges:
+        raise ValueError("give a range for density_ratio (ball/water) or for fluid_solid_density "
+                         "(water/ball), not both; they draw the same parameter")
+    if "fluid_solid_density" in ranges and ranges["fluid_solid_density"][0] <= 0:
+        raise ValueError(f"range for fluid_solid_density must be positive; got {tuple(ranges['fluid_solid_density'])}")
+    if density_per not in DENSITY_PER:
+        raise ValueError(f"density_per must be one of {DENSITY_PER}; got {density_per!r}")
+
+
 @dataclass
 class SceneParams2D:
     """Physical parameters for ``n`` scenes (first dim of every tensor).
@@ -157,11 +173,7 @@ class SceneParams2D:
         unknown = set(ranges) - set(VALID_RANGES)
         if unknown:
             raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES)}")
-        if "density_ratio" in ranges and "fluid_solid_density" in ranges:
-            raise ValueError("give a range for density_ratio (ball/water) or for fluid_solid_density "
-                             "(water/ball), not both; they draw the same parameter")
-        if density_per not in DENSITY_PER:
-            raise ValueError(f"density_per must be one of {DENSITY_PER}; got {density_per!r}")
+        check_density_draw(ranges, density_per)
         p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
 
         def draw(key, shape):
@@ -178,9 +190,6 @@ class SceneParams2D:
         if "density_ratio" in ranges:
             p.density_ratio = draw("density_ratio", density_shape).expand(n, max_balls).clone()
         elif "fluid_solid_density" in ranges:
-            lo, hi = ranges["fluid_solid_density"]
-            if lo <= 0:
-                raise ValueError(f"range for fluid_solid_density must be positive; got {(lo, hi)}")
             p.density_ratio = (1.0 / draw("fluid_solid_density", density_shape)).expand(n, max_balls).clone()
         if "ball_radius" in ranges:
             p.ball_radius = draw("ball_radius", (n, max_balls))
