@@ -17,7 +17,8 @@ env:
     scale: 0.01            # the correction's size, as a fraction of the action range's half-width (tiny:
                            # corrections only lost balls in 2-hour runs; the choice below is what learns)
     observe_base: true     # the agent also reads the scripted action (its phase is otherwise hidden)
-    choose_target: true    # a 4th action component picks which ball the scripted scoop goes for
+    choose_target: true    # a 4th action component picks which ball the scripted scoop goes for (true/rank:
+                           # a rank among the good balls; position: a place in the pool, task-blind, so HER is exact)
 algo:
   agent:
     zero_mean_init: true   # the actor's mean starts at 0: with env.residual the untrained controller is the scripted one

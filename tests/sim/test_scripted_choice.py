@@ -95,3 +95,47 @@ def test_retargeting_also_takes_the_new_targets_partner_and_only_while_approachi
     late(balls, torch.ones(1, 3, dtype=torch.bool), torch.full((1, 3), R),
          torch.tensor([[0.3, 0.45, 0.0, 0.0, 0.0, 0.0]]), SHAPE, retarget=torch.tensor([1]))
     assert int(late.target) == 0
+
+
+def _aim_once(ctrl, balls, aim, spoon_x=0.5):
+    """First call chooses by itself; the second aims at ``aim`` (x). Returns the second call's command."""
+    _first_command(ctrl, balls, spoon_x)
+    N = balls.shape[1]
+    spoon = torch.tensor([[spoon_x, 0.45, 0.0, 0.0, 0.0, 0.0]])
+    return ctrl(balls, torch.ones(1, N, dtype=torch.bool), torch.full((1, N), R), spoon, SHAPE,
+                aim_x=torch.tensor([aim]), aim_mask=torch.tensor([True]))
+
+
+def test_an_aim_targets_the_floating_ball_nearest_the_point_and_centres_the_bowl_there():
+    # a sunk ball right at the aim point, a floating ball at 0.36 and a floating pair at 0.54, 0.58
+    balls = _balls([(0.40, FLOOR + R), (0.36, WATER - 0.01), (0.54, WATER - 0.01), (0.58, WATER - 0.01)])
+    ctrl = ScriptedScoop(1, WATER, FLOOR)
+    _aim_once(ctrl, balls, 0.40)
+    assert int(ctrl.target) == 1 and int(ctrl.partner) == -1  # the sunk ball is not what an aim picks
+    assert float(ctrl.aim_offset) == pytest.approx(0.04)
+    # between the pair: the nearer of the two is the target, the bowl centred between them, the dip on the
+    # target's outer side (a dip there must fit inside the tank: a target near the wall falls back to the clear side)
+    ctrl = ScriptedScoop(1, WATER, FLOOR)
+    cmd = _aim_once(ctrl, balls, 0.565)
+    assert int(ctrl.target) == 3 and float(ctrl.aim_offset) == pytest.approx(-0.015, abs=1e-6)
+    assert float(ctrl.side) == 1.0, "dip on the target's outer side, away from the aim"
+    assert float(cmd[0, 0]) > 0.0, "the spoon heads right, toward the dip beside the pair"
+    # an aim far off a ball's centre is capped at aim_span bowl widths (0.3 x 0.2)
+    ctrl = ScriptedScoop(1, WATER, FLOOR)
+    _aim_once(ctrl, balls, 0.80)
+    assert int(ctrl.target) == 3 and float(ctrl.aim_offset) == pytest.approx(0.06)
+    ctrl.reset()
+    assert float(ctrl.aim_offset) == 0.0 and int(ctrl.target) == -1
+    with pytest.raises(ValueError, match="aim_span"):
+        ScriptedScoop(1, WATER, FLOOR, aim_span=0.8)
+
+
+def test_an_aim_is_ignored_once_the_spoon_dips():
+    balls = _balls([(0.36, WATER - 0.01), (0.64, WATER - 0.01)])
+    ctrl = ScriptedScoop(1, WATER, FLOOR)
+    _first_command(ctrl, balls, spoon_x=0.3)
+    ctrl.phase[:] = 1  # DIP
+    ctrl(balls, torch.ones(1, 2, dtype=torch.bool), torch.full((1, 2), R),
+         torch.tensor([[0.3, 0.45, 0.0, 0.0, 0.0, 0.0]]), SHAPE, aim_x=torch.tensor([0.64]),
+         aim_mask=torch.tensor([True]))
+    assert int(ctrl.target) == 0 and float(ctrl.aim_offset) == 0.0

@@ -204,3 +204,44 @@ def scripted_targets(env, seed: int) -> torch.Tensor:
     policy = ScriptedScoopPolicy.from_env(env)
     policy(env.reset())
     return policy.controller.target.clone()
+
+
+def _targeted_rollout(choice_mode: str, task: torch.Tensor, choice: float, steps: int = 12):
+    base = torchrl_fluid.make_env("TargetedScoop2D", batch_size=2, seed=11, num_bad=4, **SMALL)
+    base.set_task(task)
+    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base, choice_mode=choice_mode), scale=0.3,
+                                              choice_key="target_choice"))
+    return env.rollout(steps, four(0.2, choice), break_when_any_done=False)
+
+
+def test_the_position_choice_is_blind_to_the_task_so_a_relabelled_trajectory_is_what_the_env_gives():
+    # HER keeps a trajectory's actions and swaps its task; that is exact only if the same actions
+    # under the other task give the same motion: with the position choice they do
+    first, other = torch.tensor([1.0, 1, 0, 0, 0, 0]), torch.tensor([0.0, 0, 0, 0, 1, 1])
+    a = _targeted_rollout("position", first, 0.3)
+    b = _targeted_rollout("position", other, 0.3)
+    assert not torch.equal(a["task"], b["task"])
+    torch.testing.assert_close(a["next", "applied_action"], b["next", "applied_action"])
+    torch.testing.assert_close(a["next", "spoon"], b["next", "spoon"])
+    torch.testing.assert_close(a["next", "balls"], b["next", "balls"])
+    # the aim point decides the motion: another aim moves the spoon elsewhere
+    c = _targeted_rollout("position", first, -0.8)
+    assert (c["next", "spoon"][:, -1, 0] - a["next", "spoon"][:, -1, 0]).abs().max() > 0.02
+    # the rank choice aims at the good balls, so the same actions move the spoon differently under another task
+    ranked_a = _targeted_rollout("rank", first, 0.3)
+    ranked_b = _targeted_rollout("rank", other, 0.3)
+    assert not torch.allclose(ranked_a["next", "applied_action"], ranked_b["next", "applied_action"])
+
+
+def test_env_config_reads_the_choice_mode(encoder):
+    cfg = {"name": "TargetedScoop2D", "obs_grid": [16, 16], "distribution": {"resolutions": [64]},
+           "residual": {"base": "scripted", "scale": 0.01, "choose_target": "position"}}
+    env = make_env(cfg, 2, 0, encoder)
+    residual = env.transform[-1]
+    assert residual.choice_key == "target_choice" and residual.base.choice_mode == "position"
+    assert make_env({**cfg, "residual": {**cfg["residual"], "choose_target": True}}, 2, 0,
+                    encoder).transform[-1].base.choice_mode == "rank"
+    with pytest.raises(ValueError, match="choose_target must be true, false, or one of"):
+        make_env({**cfg, "residual": {**cfg["residual"], "choose_target": "nearest"}}, 2, 0, encoder)
+    with pytest.raises(ValueError, match="choice_mode must be one of"):
+        ScriptedScoopPolicy(2, ((-1, -1, -1), (1, 1, 1)), choice_mode="nearest")

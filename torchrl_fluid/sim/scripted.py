@@ -64,6 +64,9 @@ class ScriptedScoop:
             ``pair_span`` before a nearer single one (two balls per pass). Off
             by default: on the tuning subset the longer trip to a far pair
             lost a ball more often than the pair gained one.
+        aim_span: how far from its target ball an aim point (``aim_x`` in
+            ``__call__``) may put the bowl's centre, as a fraction of the bowl's
+            width (0.3: the target stays inside a bowl 3.3 ball radii wide).
     """
 
     def __init__(
@@ -85,6 +88,7 @@ class ScriptedScoop:
         surface_speed: float = 0.4,
         prefer_pairs: bool = False,
         choice_bins: int = 4,
+        aim_span: float = 0.3,
     ):
         self.B = batch_size
         self.water_level = torch.as_tensor(water_level, dtype=torch.float32).expand(batch_size).clone()
@@ -100,6 +104,9 @@ class ScriptedScoop:
         if not isinstance(choice_bins, int) or choice_bins < 1:
             raise ValueError(f"choice_bins must be an int >= 1; got {choice_bins!r}")
         self.choice_bins = choice_bins
+        if not 0.0 <= float(aim_span) <= 0.5:
+            raise ValueError(f"aim_span must be in [0, 0.5] (a fraction of the bowl's width); got {aim_span!r}")
+        self.aim_span = float(aim_span)
         self.hold_height = hold_height
         self.tol = tolerance
         self.phase = torch.zeros(batch_size, dtype=torch.long)
@@ -107,6 +114,7 @@ class ScriptedScoop:
         self.side = torch.ones(batch_size)
         self.stall = torch.zeros(batch_size, dtype=torch.long)
         self.partner = torch.full((batch_size,), -1, dtype=torch.long)
+        self.aim_offset = torch.zeros(batch_size)  # the bowl's centre relative to the target ball (x)
         self.pair_span = pair_span
         self._width = torch.full((batch_size,), 0.2)
         self.anchor = torch.zeros(batch_size, 2)
@@ -122,6 +130,7 @@ class ScriptedScoop:
         self.phase[m] = APPROACH
         self.target[m] = -1
         self.partner[m] = -1
+        self.aim_offset[m] = 0.0
         self.stall[m] = 0
         self.phase_steps[m] = 0
 
@@ -135,7 +144,7 @@ class ScriptedScoop:
         dx = (balls[..., 0] - spoon_x[:, None]).abs()
         if self.prefer_floating and radius is not None:
             # a ball whose top is near the surface floats: the spoon can slide under it
-            floating = balls[..., 1] + radius > self.water_level[:, None] - 0.02
+            floating = self._floating(balls, radius)
             dx = dx + 10.0 * (~floating).float()
             if self.prefer_pairs and self.pair_span > 0:
                 # a floating ball with a floating neighbour close enough to share the bowl is worth two
@@ -154,6 +163,7 @@ class ScriptedScoop:
             pick = torch.minimum(rank.clamp_min(0), candidates - 1)
             best = order.gather(1, pick[:, None])[:, 0]
         self.target = torch.where(choose, best, self.target)
+        self.aim_offset = torch.where(choose, torch.zeros_like(self.aim_offset), self.aim_offset)
         # a second floating ball close enough to share the bowl is scooped in the same pass
         rows = torch.arange(self.B)
         bx = balls[rows, best, 0]
@@ -163,6 +173,25 @@ class ScriptedScoop:
         gap = torch.where(ok, gap, torch.full_like(gap, 1e9))
         partner = torch.where(ok.any(-1), gap.argmin(-1), torch.full_like(best, -1))
         self.partner = torch.where(choose, partner, self.partner)
+
+    def _floating(self, balls, radius):
+        """(B, N) bool: the ball's top is near the surface, so a bowl can get under it."""
+        return balls[..., 1] + radius > self.water_level[:, None] - 0.02
+
+    def _aim(self, balls, mask, radius, aim_x, which):
+        """Aim the scoop at the point ``aim_x`` (B,) in the scenes ``which``: target the floating ball
+        nearest it (the nearest present one when none floats) and centre the bowl at ``aim_x``, at most
+        ``aim_span`` bowl widths from that ball, relative to it (so the aim follows the ball as it drifts).
+        No partner is taken along: an aim between two balls is how a pair is scooped."""
+        dx = (balls[..., 0] - aim_x[:, None]).abs() + 10.0 * (~self._floating(balls, radius)).float()
+        dx = torch.where(mask, dx, torch.full_like(dx, 1e9))
+        best = dx.argmin(-1)
+        bx = balls[torch.arange(self.B), best, 0]
+        span = self.aim_span * self._width
+        offset = torch.maximum(torch.minimum(aim_x - bx, span), -span)
+        self.target = torch.where(which, best, self.target)
+        self.partner = torch.where(which, torch.full_like(self.partner, -1), self.partner)
+        self.aim_offset = torch.where(which, offset, self.aim_offset)
 
     def _clear_side(self, balls, mask, radius, bxy, reach, width):
         """(B,) +1 or -1: the side of the target where the spoon can dip without hitting a floating ball."""
@@ -182,7 +211,8 @@ class ScriptedScoop:
         return torch.where(c > 0, (c * self.choice_bins).ceil().long() - 1, torch.zeros_like(c, dtype=torch.long))
 
     def __call__(self, balls: torch.Tensor, ball_mask: torch.Tensor, ball_radius: torch.Tensor,
-                 spoon: torch.Tensor, spoon_shape: torch.Tensor, retarget: torch.Tensor | None = None) -> torch.Tensor:
+                 spoon: torch.Tensor, spoon_shape: torch.Tensor, retarget: torch.Tensor | None = None,
+                 aim_x: torch.Tensor | None = None, aim_mask: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 3) spoon accelerations for the current state (see SimState2D for the inputs).
 
         ``retarget`` (B,) long, optional: scenes with a value >= 0 that are
@@ -191,6 +221,13 @@ class ScriptedScoop:
         floating balls first; :meth:`choice_rank` maps a choice in [-1, 1] to
         one). -1 keeps the current target. A learner can so pick which ball
         the scoop goes for, while the scoop itself stays scripted.
+
+        ``aim_x`` (B,) float with ``aim_mask`` (B,) bool, optional: the flagged
+        scenes that are still approaching aim the scoop at that x instead
+        (:meth:`_aim`): the floating ball nearest it, with the bowl centred at
+        the point (within ``aim_span``), so an aim between two balls scoops
+        both. Unlike a rank, an aim names a place, not one of the balls the
+        caller passed in ``ball_mask``.
         """
         B = self.B
         choose = (self.target < 0) & ball_mask.any(-1)
@@ -202,6 +239,11 @@ class ScriptedScoop:
             switch = (retarget.reshape(B) >= 0) & (self.phase == APPROACH) & ball_mask.any(-1)
             if switch.any():
                 self._choose(balls, ball_mask, self.origin_x, switch, ball_radius, rank=retarget.reshape(B).long())
+        if aim_x is not None:
+            which = torch.ones(B, dtype=torch.bool) if aim_mask is None else aim_mask.reshape(B).bool()
+            which = which & (self.phase == APPROACH) & ball_mask.any(-1)
+            if which.any():
+                self._aim(balls, ball_mask, ball_radius, aim_x.reshape(B).float(), which)
         idx = self.target.clamp_min(0)
         rows = torch.arange(B)
         bxy = balls[rows, idx, :2]
@@ -213,7 +255,7 @@ class ScriptedScoop:
         self.partner = torch.where(split, torch.full_like(self.partner, -1), self.partner)
         paired = paired & ~split
         pxy = torch.where(paired[:, None], pxy, bxy)
-        centre_x = 0.5 * (bxy[:, 0] + pxy[:, 0])
+        centre_x = 0.5 * (bxy[:, 0] + pxy[:, 0]) + self.aim_offset
         w, h, t = spoon_shape[:, 0], spoon_shape[:, 1], spoon_shape[:, 4]
         pos, vel = spoon[:, :2], spoon[:, 3:5]
         # the ball(s)' x velocity, fed forward while the bowl is under them
@@ -224,6 +266,12 @@ class ScriptedScoop:
         reach = 0.5 * w + r + h + 0.02
         side = self._clear_side(balls, ball_mask, ball_radius, bxy, reach, w)
         pair_side = torch.where(bxy[:, 0] >= pxy[:, 0], 1.0, -1.0)
+        # an aim off the target's centre points at a partner: dip on the target's other side, as for a pair
+        # (unless that side is outside the tank)
+        aim_side = torch.where(self.aim_offset > 0, -1.0, 1.0)
+        aim_dip = bxy[:, 0] + aim_side * reach
+        aimed = (self.aim_offset.abs() > 0.005) & (aim_dip - 0.5 * w >= 0.04) & (aim_dip + 0.5 * w <= 0.96)
+        side = torch.where(aimed, aim_side, side)
         self.side = torch.where(self.phase == APPROACH, torch.where(paired, pair_side, side), self.side)
         offset_x = bxy[:, 0] + self.side * reach
         y_above = self.water_level + 0.08

@@ -17,7 +17,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
 from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
-from ..envs.scripted import TARGET_CHOICE_KEY
+from ..envs.scripted import CHOICE_MODES, TARGET_CHOICE_KEY
 from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
@@ -117,10 +117,15 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
         raise ValueError("env.residual needs a 'scale' (> 0, a fraction of the action range's half-width)")
     # observe_base: the base's action is an observation the agent reads (absent in configs older than it: off)
     base_key = BASE_ACTION_KEY if bool(cfg.get("observe_base", False)) else None
-    # choose_target: one more action component, which ball the scripted scoop goes for (absent: off)
-    choice_key = TARGET_CHOICE_KEY if bool(cfg.get("choose_target", False)) else None
-    return ResidualAction(ScriptedScoopPolicy.from_env(base_env), float(cfg["scale"]), base_key=base_key,
-                          choice_key=choice_key)
+    # choose_target: one more action component, which ball the scripted scoop goes for (absent: off);
+    # true or "rank": a rank among the good balls; "position": a place in the pool (task-blind, HER-exact)
+    choose = cfg.get("choose_target", False)
+    if choose not in (True, False, None, *CHOICE_MODES):
+        raise ValueError(f"env.residual.choose_target must be true, false, or one of {CHOICE_MODES}; got {choose!r}")
+    choice_key = TARGET_CHOICE_KEY if choose else None
+    mode = choose if isinstance(choose, str) else "rank"
+    return ResidualAction(ScriptedScoopPolicy.from_env(base_env, choice_mode=mode), float(cfg["scale"]),
+                          base_key=base_key, choice_key=choice_key)
 
 
 def uses_residual(env) -> bool:
