@@ -26,8 +26,9 @@ class ScriptedScoopPolicy(TensorDictModuleBase):
     """Batched scripted scoop writing ``"action"`` in [-1, 1].
 
     Each scene's controller restarts when its ``step_count`` is 0 (a new
-    episode). It aims only at good balls (``task`` > 0.5), floating ones first; a
-    floating neighbour close enough to share the bowl is scooped with the target.
+    episode). It aims only at good balls (``task`` > 0.5; any ball in the
+    position mode below), floating ones first; a floating neighbour close
+    enough to share the bowl is scooped with the target.
 
     An optional ``choice_key`` entry (B, 1) in [-1, 1], read at each episode's
     second step (``step_count`` 1, so it is the action taken on the first
