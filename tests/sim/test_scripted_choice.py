@@ -126,6 +126,13 @@ def test_an_aim_targets_the_floating_ball_nearest_the_point_and_centres_the_bowl
     assert int(ctrl.target) == 3 and float(ctrl.aim_offset) == pytest.approx(0.06)
     ctrl.reset()
     assert float(ctrl.aim_offset) == 0.0 and int(ctrl.target) == -1
+    # a pair against the right wall: the target's outer side has no room for the bowl, so the dip
+    # falls back to the clear side (left of the pair, inside the tank)
+    wall = _balls([(0.74, WATER - 0.01), (0.78, WATER - 0.01)])
+    ctrl = ScriptedScoop(1, WATER, FLOOR)
+    _aim_once(ctrl, wall, 0.765)
+    assert int(ctrl.target) == 1 and float(ctrl.aim_offset) < 0.0
+    assert float(ctrl.side) == -1.0, "a dip right of a ball at 0.78 would put the bowl into the wall"
     with pytest.raises(ValueError, match="aim_span"):
         ScriptedScoop(1, WATER, FLOOR, aim_span=0.8)
 

@@ -193,6 +193,11 @@ class ScriptedScoop:
         self.partner = torch.where(which, torch.full_like(self.partner, -1), self.partner)
         self.aim_offset = torch.where(which, offset, self.aim_offset)
 
+    @staticmethod
+    def _outside_tank(x, width):
+        """(B,) bool: a bowl of ``width`` centred at ``x`` would reach into the tank's walls."""
+        return (x - 0.5 * width < 0.04) | (x + 0.5 * width > 0.96)
+
     def _clear_side(self, balls, mask, radius, bxy, reach, width):
         """(B,) +1 or -1: the side of the target where the spoon can dip without hitting a floating ball."""
         near_surface = balls[..., 1] + radius > self.water_level[:, None] - 0.05
@@ -200,7 +205,7 @@ class ScriptedScoop:
         cost = []
         for s in (1.0, -1.0):
             x = bxy[:, 0] + s * reach
-            outside = ((x - 0.5 * width < 0.04) | (x + 0.5 * width > 0.96)).float()
+            outside = self._outside_tank(x, width).float()
             blocked = (others & ((balls[..., 0] - x[:, None]).abs() < 0.5 * width[:, None] + radius + 0.01)).sum(-1).float()
             cost.append(10.0 * outside + blocked + 0.01 * (x - 0.5).abs())
         return torch.where(cost[0] <= cost[1], 1.0, -1.0)
@@ -270,7 +275,7 @@ class ScriptedScoop:
         # (unless that side is outside the tank)
         aim_side = torch.where(self.aim_offset > 0, -1.0, 1.0)
         aim_dip = bxy[:, 0] + aim_side * reach
-        aimed = (self.aim_offset.abs() > 0.005) & (aim_dip - 0.5 * w >= 0.04) & (aim_dip + 0.5 * w <= 0.96)
+        aimed = (self.aim_offset.abs() > 0.005) & ~self._outside_tank(aim_dip, w)
         side = torch.where(aimed, aim_side, side)
         self.side = torch.where(self.phase == APPROACH, torch.where(paired, pair_side, side), self.side)
         offset_x = bxy[:, 0] + self.side * reach
