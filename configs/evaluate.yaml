@@ -16,6 +16,7 @@ setting_overrides:         # name -> distribution overrides of the checkpoint's 
   res512: {resolutions: [512]}
   sph: {solvers: [sph]}
 video: true
+progress: true             # print "[evaluate] label: done/total episodes" after each batch
 taichi:
   arch: cpu
   num_threads: null

@@ -53,7 +53,8 @@ def main(cfg: DictConfig) -> None:
             env, agent, _ = load_trained(path, B, distribution=dist, seed=int(cfg.seed))
             policy = agent.policy(online=True)
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                res = evaluate(env, policy, int(cfg.num_simulators), int(cfg.trials), int(cfg.seed), label=f"{label} [{setting}]")
+                res = evaluate(env, policy, int(cfg.num_simulators), int(cfg.trials), int(cfg.seed), label=f"{label} [{setting}]",
+                               progress=bool(cfg.progress))
                 if cfg.video:
                     record_episode(env, policy, run_dir / "videos" / f"{label}_{setting}.mp4")
             rows.append(res)
@@ -66,7 +67,8 @@ def main(cfg: DictConfig) -> None:
             env_cfg["distribution"] = {**env_cfg.get("distribution", {}), **dist}
             env = make_base_env(env_cfg, B, int(cfg.seed))
             policy = make_scripted_policy(env)
-            res = evaluate(env, policy, int(cfg.num_simulators), int(cfg.trials), int(cfg.seed), label=f"scripted [{setting}]")
+            res = evaluate(env, policy, int(cfg.num_simulators), int(cfg.trials), int(cfg.seed), label=f"scripted [{setting}]",
+                           progress=bool(cfg.progress))
             if cfg.video:
                 record_episode(env, policy, run_dir / "videos" / f"scripted_{setting}.mp4")
             rows.append(res)

@@ -182,6 +182,9 @@ def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_ru
     # the run kept a best-checked controller: evaluating its checkpoint.pt says that this is the last one
     assert f"its results.json reports the kept one, {full_dir / 'best.pt'}" in summary["_stdout"]
     assert all(r["num_simulators"] == 2 and r["trials"] == 1 for r in summary["results"])
+    # progress after each batch of episodes (a long protocol is not silent)
+    assert "[evaluate] tiny [train]: 2/2 episodes" in summary["_stdout"]
+    assert "[evaluate] scripted [train]: 2/2 episodes" in summary["_stdout"]
     # both met the same two simulators, so they are paired
     assert [(p["a"], p["b"]) for p in summary["paired"]] == [("tiny [train]", "scripted [train]")]
     assert (run_dir / "results.md").is_file() and (run_dir / "videos" / "tiny_train.mp4").stat().st_size > 1000
