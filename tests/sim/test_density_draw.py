@@ -71,3 +71,34 @@ def test_env_draws_one_density_ratio_per_episode_for_all_its_balls():
         present = rho[k][mask[k]]
         assert torch.allclose(present, present[0].expand_as(present))
         assert 1 / 1.6 - 1e-6 <= present[0] <= 1 / 0.8 + 1e-6
+
+
+def test_a_fixed_parameter_is_not_drawn_whatever_the_ranges():
+    # fixed means fixed: the default ranges (and the literal reading's) name gravity, the density and
+    # the spoon's shear, yet a value given in `fixed` is what every scene gets
+    shape = (0.25, 0.08, 0.1, 0.15, 0.025)
+    for ranges in (None, PAPER_LITERAL):
+        p = draw(n=64, ranges=ranges, density_per="simulator", gravity=40.0, density_ratio=0.9, spoon_shape=shape)
+        assert torch.equal(p.gravity, torch.full((64,), 40.0))
+        assert torch.allclose(p.density_ratio, torch.full((64, 6), 0.9))  # also stops fluid_solid_density
+        assert torch.allclose(p.spoon_shape, torch.tensor(shape).expand(64, 5))  # and every spoon_* range
+        assert p.stiffness.min() >= 500.0 and p.stiffness.std() > 0  # what is not fixed is still drawn
+
+
+def test_sac_fixed_preset_fixes_the_simulator_on_every_env_config():
+    """experiment=sac_fixed trains on one simulator, also where the env config names its own ranges."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    configs = Path(__file__).resolve().parents[2] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        for name, env in (("scoop", "scoop2d"), ("targeted_scoop", "targeted_scoop2d_paper_density")):
+            cfg = compose(config_name=name, overrides=[f"env={env}", "experiment=sac_fixed"])
+            dist = SimulatorDistribution.from_config(OmegaConf.to_container(cfg.env.distribution))
+            p, _ = dist.sample(32, 6, 6, generator=torch.Generator().manual_seed(1))
+            for key in ("gravity", "stiffness", "density_ratio", "spoon_shape"):
+                value = getattr(p, key)
+                assert torch.equal(value, value[:1].expand_as(value)), (name, key)  # one simulator
+            assert float(p.gravity[0]) == 40.0 and abs(float(p.density_ratio[0, 0]) - 0.9) < 1e-6

@@ -226,3 +226,11 @@ def test_atomic_layout_agrees_with_owned(tank):
     xa, _, _ = atomic.particles()
     xo, _, _ = tank.particles()
     assert (xa - xo).abs().max() < 1e-4
+
+
+def test_sample_keeps_a_fixed_parameter_fixed_whatever_the_ranges():
+    g = torch.Generator().manual_seed(0)
+    p = SceneParams3D.sample(16, generator=g, gravity=9.0, density_ratio=0.7)  # the default ranges name both
+    assert torch.equal(p.gravity, torch.full((16,), 9.0))
+    assert torch.allclose(p.density_ratio, torch.full_like(p.density_ratio, 0.7))
+    assert p.stiffness.std() > 0  # what is not fixed is still drawn

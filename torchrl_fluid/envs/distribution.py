@@ -32,7 +32,8 @@ class SimulatorDistribution:
             (gravity 10-70, stiffness 500-1000, ball/water density ratio
             0.625-1.25, i.e. the paper's fluid-to-solid 0.8-1.6,
             parallelogram spoons with shear -0.5..0.5).
-        fixed: values for parameters not drawn (see SceneParams2D.default).
+        fixed: values for parameters not drawn (see SceneParams2D.default); a
+            parameter named here is not drawn even where ``ranges`` names it.
         resolutions: grid resolutions drawn per episode (paper: 128-192 for
             training, 512 for test).
         solvers: solver names drawn per episode ("mpm"; "sph" once registered).

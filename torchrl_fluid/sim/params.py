@@ -51,6 +51,8 @@ DENSITY_PER = ("ball", "simulator")
 DEFAULT_BALL_RADIUS = 0.03
 DEFAULT_SPOON_SHAPE = (0.2, 0.08, 0.0, 0.15, 0.025)  # width, height, shear, flare, thickness
 SPOON_SHAPE_KEYS = ("spoon_width", "spoon_height", "spoon_shear", "spoon_flare", "spoon_thickness")
+# the ranges that draw a parameter :meth:`SceneParams2D.default` can fix (others: their own name)
+RANGES_OF_FIXED = {"density_ratio": ("density_ratio", "fluid_solid_density"), "spoon_shape": SPOON_SHAPE_KEYS}
 
 
 def check_range(name: str, value: torch.Tensor, low: float, high: float, mask: torch.Tensor | None = None) -> None:
@@ -167,12 +169,18 @@ class SceneParams2D:
         ``density_per``: ``"ball"`` (the default) draws one density per ball;
         ``"simulator"`` one per scene, shared by all its balls (the paper lists
         the density ratio among a simulator's parameters).
-        ``fixed`` overrides :meth:`default`'s scalars.
+        ``fixed`` overrides :meth:`default`'s values, and a parameter it names
+        is not drawn, even where ``ranges`` (or the default ranges) give it a
+        range: a fixed ``density_ratio`` also stops a ``fluid_solid_density``
+        draw, a fixed ``spoon_shape`` every ``spoon_*`` draw.
         """
         ranges = dict(PAPER_TRAIN_RANGES if ranges is None else ranges)
         unknown = set(ranges) - set(VALID_RANGES)
         if unknown:
             raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES)}")
+        for key in fixed:
+            for drawn in RANGES_OF_FIXED.get(key, (key,)):
+                ranges.pop(drawn, None)
         check_density_draw(ranges, density_per)
         p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
 

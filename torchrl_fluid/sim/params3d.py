@@ -109,11 +109,17 @@ class SceneParams3D:
         ranges: Mapping[str, tuple[float, float]] | None = None,
         **fixed,
     ) -> "SceneParams3D":
-        """Draw gravity, stiffness, jet_speed, density_ratio, ball_radius uniformly from ``ranges``."""
+        """Draw gravity, stiffness, jet_speed, density_ratio, ball_radius uniformly from ``ranges``.
+
+        ``fixed`` overrides :meth:`default`'s values, and a parameter it names
+        is not drawn, even where ``ranges`` (or the default ranges) name it.
+        """
         ranges = dict(TRAIN_RANGES_3D if ranges is None else ranges)
         unknown = set(ranges) - set(VALID_RANGES_3D)
         if unknown:
             raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES_3D)}")
+        for key in fixed:
+            ranges.pop(key, None)
         p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
         shapes = {"gravity": (n,), "stiffness": (n,), "jet_speed": (n,),
                   "density_ratio": (n, max_balls), "ball_radius": (n, max_balls)}
