@@ -1,4 +1,7 @@
 # Targeted scooping: 2 good balls among num_bad bad ones (4, 6, 8 or 10); eq. 9 reward.
+# This option draws the density ratio per ball, as Scoop2D does (balls of a scene differ); the
+# targeted recipe's default is targeted_scoop2d_paper_density (one ratio per simulator), which
+# builds on this file.
 name: TargetedScoop2D
 num_bad: 4
 max_steps: 150

@@ -69,6 +69,11 @@ def test_presets_change_what_they_name():
     assert base.env.distribution.ranges is None  # the paper's ranges
     targeted = compose(config_name="targeted_scoop")
     assert targeted.env.name == "TargetedScoop2D" and targeted.env.num_bad == 4 and targeted.buffer.her
+    # the targeted default is the literal density reading: one fluid/solid ratio per simulator
+    assert targeted.env.distribution.density_per == "simulator"
+    assert list(targeted.env.distribution.ranges.fluid_solid_density) == [0.8, 1.6]
+    per_ball = compose(config_name="targeted_scoop", overrides=["env=targeted_scoop2d"])
+    assert per_ball.env.distribution.density_per == "ball" and per_ball.env.distribution.ranges is None
     assert targeted.exp_name == "targeted_scoop"
     sac = compose(config_name="scoop", overrides=["experiment=sac_random"])
     assert not sac.algo.use_context and sac.variant == "sac_random"

@@ -55,7 +55,11 @@ class TargetedScoop2D(FluidScoopEnv2D):
 
     Which balls are good (the task) is drawn per episode, or fixed with
     :meth:`set_task`, or passed in the reset tensordict's ``"task"`` entry;
-    it is observed as ``"task"`` (1 good, 0 bad). Balls are physically alike.
+    it is observed as ``"task"`` (1 good, 0 bad). Good and bad balls are
+    alike in shape; their densities are the distribution's draw: per ball by
+    default, one per simulator with ``density_per="simulator"`` (the paper's
+    literal reading and the targeted recipe's default, under which all balls
+    of an episode are physically alike, as the task representation assumes).
 
     * Action, episode end: as :class:`Scoop2D`.
     * Reward: equation 9 (:func:`~torchrl_fluid.envs.rewards.targeted_scoop_reward`,
