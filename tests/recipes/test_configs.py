@@ -5,8 +5,11 @@ import itertools
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
+
+from torchrl_fluid.envs import SimulatorDistribution
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 GROUPS = ("env", "algo", "buffer", "collector", "logger", "encoder")
@@ -91,6 +94,17 @@ def test_presets_change_what_they_name():
     tiny = compose(config_name="targeted_scoop", overrides=["experiment=tiny"])
     assert tiny.env.max_steps == 10 and tiny.env.name == "TargetedScoop2D"
 
+
+def test_sac_fixed_preset_fixes_the_simulator_on_every_env_config():
+    """experiment=sac_fixed trains on one simulator, also where the env config names its own ranges."""
+    for name, env in (("scoop", "scoop2d"), ("targeted_scoop", "targeted_scoop2d_paper_density")):
+        cfg = compose(config_name=name, overrides=[f"env={env}", "experiment=sac_fixed"])
+        dist = SimulatorDistribution.from_config(OmegaConf.to_container(cfg.env.distribution))
+        p, _ = dist.sample(32, 6, 6, generator=torch.Generator().manual_seed(1))
+        for key in ("gravity", "stiffness", "density_ratio", "spoon_shape"):
+            value = getattr(p, key)
+            assert torch.equal(value, value[:1].expand_as(value)), (name, key)  # one simulator
+        assert float(p.gravity[0]) == 40.0 and abs(float(p.density_ratio[0, 0]) - 0.9) < 1e-6
 
 def test_unknown_option_is_a_clear_error():
     from hydra.errors import MissingConfigException

@@ -84,21 +84,3 @@ def test_a_fixed_parameter_is_not_drawn_whatever_the_ranges():
         assert torch.allclose(p.spoon_shape, torch.tensor(shape).expand(64, 5))  # and every spoon_* range
         assert p.stiffness.min() >= 500.0 and p.stiffness.std() > 0  # what is not fixed is still drawn
 
-
-def test_sac_fixed_preset_fixes_the_simulator_on_every_env_config():
-    """experiment=sac_fixed trains on one simulator, also where the env config names its own ranges."""
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
-    configs = Path(__file__).resolve().parents[2] / "configs"
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        for name, env in (("scoop", "scoop2d"), ("targeted_scoop", "targeted_scoop2d_paper_density")):
-            cfg = compose(config_name=name, overrides=[f"env={env}", "experiment=sac_fixed"])
-            dist = SimulatorDistribution.from_config(OmegaConf.to_container(cfg.env.distribution))
-            p, _ = dist.sample(32, 6, 6, generator=torch.Generator().manual_seed(1))
-            for key in ("gravity", "stiffness", "density_ratio", "spoon_shape"):
-                value = getattr(p, key)
-                assert torch.equal(value, value[:1].expand_as(value)), (name, key)  # one simulator
-            assert float(p.gravity[0]) == 40.0 and abs(float(p.density_ratio[0, 0]) - 0.9) < 1e-6
