@@ -32,7 +32,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
                                 without_episodes)
 from torchrl_fluid.sim import init_taichi
-from torchrl_fluid.training import (RunLogger, env_factory, load_checkpoint, make_agent, make_behaviour_policy,
+from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_config, load_checkpoint, make_agent, make_behaviour_policy,
                                     make_buffer, make_collector, make_env, make_scripted_policy, plot_curves,
                                     resolve_encoder,
                                     rng_state, save_checkpoint, set_rng_state)
@@ -47,12 +47,8 @@ def iteration_seed(seed: int, iteration: int) -> int:
 
 
 def eval_env_config(cfg: DictConfig) -> dict:
-    """The env config the evaluation draws its unseen simulators from."""
-    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
-    if cfg.evaluation.get("ranges", "train") == "paper":  # e.g. SAC trained on one fixed simulator
-        env_cfg["distribution"]["ranges"] = None
-        env_cfg["distribution"]["fixed"] = {}
-    return env_cfg
+    """The env config the evaluation draws its unseen simulators from (sac_fixed: the env's ranges, unfixed)."""
+    return evaluation_env_config(cfg.env, cfg.evaluation.get("ranges", "train"))
 
 
 def train(cfg: DictConfig) -> dict:

@@ -10,6 +10,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from torchrl_fluid.envs import SimulatorDistribution
+from torchrl_fluid.training import evaluation_env_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 GROUPS = ("env", "algo", "buffer", "collector", "logger", "encoder")
@@ -81,7 +82,7 @@ def test_presets_change_what_they_name():
     sac = compose(config_name="scoop", overrides=["experiment=sac_random"])
     assert not sac.algo.use_context and sac.variant == "sac_random"
     fixed = compose(config_name="scoop", overrides=["experiment=sac_fixed"])
-    assert not fixed.algo.use_context and dict(fixed.env.distribution.ranges) == {}
+    assert not fixed.algo.use_context and fixed.env.distribution.ranges is None  # fixed wins over the ranges
     assert fixed.env.distribution.fixed.gravity == 40.0 and fixed.evaluation.ranges == "paper"
     no_her = compose(config_name="targeted_scoop", overrides=["experiment=no_her"])
     assert not no_her.buffer.her and no_her.env.name == "TargetedScoop2D"
@@ -105,6 +106,29 @@ def test_sac_fixed_preset_fixes_the_simulator_on_every_env_config():
             value = getattr(p, key)
             assert torch.equal(value, value[:1].expand_as(value)), (name, key)  # one simulator
         assert float(p.gravity[0]) == 40.0 and abs(float(p.density_ratio[0, 0]) - 0.9) < 1e-6
+
+def test_sac_fixed_is_evaluated_on_the_env_configs_own_draw():
+    """evaluation.ranges=paper unfixes the simulator and keeps the env's ranges and density draw."""
+    for name, env, per in (("scoop", "scoop2d", "ball"), ("targeted_scoop", "targeted_scoop2d_paper_density", "simulator")):
+        cfg = compose(config_name=name, overrides=[f"env={env}", "experiment=sac_fixed"])
+        eval_cfg = evaluation_env_config(cfg.env, cfg.evaluation.ranges)
+        dist_cfg = eval_cfg["distribution"]
+        assert dist_cfg["fixed"] == {} and dist_cfg["density_per"] == per
+        assert cfg.env.distribution.fixed.gravity == 40.0  # the training config is left as it was
+        p, _ = SimulatorDistribution.from_config(dist_cfg).sample(64, 6, 6, generator=torch.Generator().manual_seed(3))
+        assert float(p.gravity.min()) >= 10.0 and float(p.gravity.max()) <= 70.0 and float(p.gravity.std()) > 5.0
+        ratio = p.density_ratio[:, :6]
+        if per == "simulator":  # one ratio per scene, uniform in fluid/solid 0.8-1.6
+            assert torch.equal(ratio, ratio[:, :1].expand_as(ratio))
+            assert 0.8 - 1e-5 <= float((1 / ratio).min()) and float((1 / ratio).max()) <= 1.6 + 1e-5
+        else:  # one per ball, ball/water 0.625-1.25
+            assert float((ratio - ratio[:, :1]).abs().max()) > 0.1
+            assert 0.625 - 1e-6 <= float(ratio.min()) and float(ratio.max()) <= 1.25 + 1e-6
+    train_cfg = evaluation_env_config(compose(config_name="scoop", overrides=["experiment=sac_fixed"]).env, "train")
+    assert train_cfg["distribution"]["fixed"]["gravity"] == 40.0
+    with pytest.raises(ValueError, match="evaluation.ranges must be one of"):
+        evaluation_env_config(compose(config_name="scoop").env, "paper_ranges")
+
 
 def test_unknown_option_is_a_clear_error():
     from hydra.errors import MissingConfigException

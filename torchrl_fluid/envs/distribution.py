@@ -108,7 +108,7 @@ class SimulatorDistribution:
             return cls()
         if isinstance(cfg, SimulatorDistribution):
             return cfg
-        cfg = dict(cfg)
+        cfg = {k: v for k, v in dict(cfg).items() if v is not None}  # null (hydra): the default
         unknown = set(cfg) - {"ranges", "fixed", "resolutions", "solvers", "density_per"}
         if unknown:
             raise ValueError(f"unknown simulator-distribution keys {sorted(unknown)}; "

@@ -76,6 +76,26 @@ def make_base_env(env_cfg: Mapping, batch_size: int, seed: int | None = None, **
     return make_benchmark_env(name, batch_size=batch_size, seed=seed, **options)
 
 
+EVALUATION_RANGES = ("train", "paper")
+
+
+def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
+    """The env config the final evaluation draws its unseen simulators from.
+
+    ``ranges="train"``: the training distribution itself. ``ranges="paper"``: the
+    env config's own ranges without its ``fixed`` parameters, so a controller trained
+    on one fixed simulator (``experiment=sac_fixed``) is evaluated on the randomised
+    simulators the other methods meet, with the env's density draw (``density_per``
+    and its ranges stay as the env config gives them).
+    """
+    if ranges not in EVALUATION_RANGES:
+        raise ValueError(f"evaluation.ranges must be one of {EVALUATION_RANGES}; got {ranges!r}")
+    env_cfg = _plain(env_cfg)
+    if ranges == "paper":
+        env_cfg["distribution"] = {**env_cfg.get("distribution", {}), "fixed": {}}
+    return env_cfg
+
+
 def make_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path,
              task_representation: bool = True, **overrides) -> TransformedEnv:
     """The training/evaluation env: benchmark env, velocity encoding, task reordering, init tracking.
