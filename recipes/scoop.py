@@ -32,10 +32,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
                                 without_episodes)
 from torchrl_fluid.sim import init_taichi
-from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_config, load_checkpoint, make_agent, make_behaviour_policy,
-                                    make_buffer, make_collector, make_env, make_scripted_policy, plot_curves,
-                                    resolve_encoder,
-                                    rng_state, save_checkpoint, set_rng_state)
+from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_config, load_checkpoint, make_agent,
+                                    make_behaviour_policy, make_buffer, make_collector, make_env,
+                                    make_scripted_policy, plot_curves, resolve_encoder, rng_state, save_checkpoint,
+                                    set_rng_state)
 
 CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor",
           "train/alpha", "eval/metric"]

@@ -107,6 +107,7 @@ def test_sac_fixed_preset_fixes_the_simulator_on_every_env_config():
             assert torch.equal(value, value[:1].expand_as(value)), (name, key)  # one simulator
         assert float(p.gravity[0]) == 40.0 and abs(float(p.density_ratio[0, 0]) - 0.9) < 1e-6
 
+
 def test_sac_fixed_is_evaluated_on_the_env_configs_own_draw():
     """evaluation.ranges=paper unfixes the simulator and keeps the env's ranges and density draw."""
     for name, env, per in (("scoop", "scoop2d", "ball"), ("targeted_scoop", "targeted_scoop2d_paper_density", "simulator")):
