@@ -125,8 +125,13 @@ def test_sac_fixed_is_evaluated_on_the_env_configs_own_draw():
         else:  # one per ball, ball/water 0.625-1.25
             assert float((ratio - ratio[:, :1]).abs().max()) > 0.1
             assert 0.625 - 1e-6 <= float(ratio.min()) and float(ratio.max()) <= 1.25 + 1e-6
-    train_cfg = evaluation_env_config(compose(config_name="scoop", overrides=["experiment=sac_fixed"]).env, "train")
+    plain = OmegaConf.to_container(compose(config_name="scoop", overrides=["experiment=sac_fixed"]).env, resolve=True)
+    train_cfg = evaluation_env_config(plain, "train")
     assert train_cfg["distribution"]["fixed"]["gravity"] == 40.0
+    train_cfg["distribution"]["resolutions"] = [512]  # a change to the copy leaves the caller's config alone
+    evaluation_env_config(plain, "paper")["distribution"]["ranges"] = {}
+    assert plain["distribution"]["resolutions"] == [64] and plain["distribution"]["ranges"] is None
+    assert plain["distribution"]["fixed"]["gravity"] == 40.0
     with pytest.raises(ValueError, match="evaluation.ranges must be one of"):
         evaluation_env_config(compose(config_name="scoop").env, "paper_ranges")
 

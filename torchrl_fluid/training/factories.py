@@ -7,6 +7,7 @@ raises a ValueError that says what is valid.
 """
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 from collections.abc import Mapping
@@ -90,7 +91,7 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
     """
     if ranges not in EVALUATION_RANGES:
         raise ValueError(f"evaluation.ranges must be one of {EVALUATION_RANGES}; got {ranges!r}")
-    env_cfg = _plain(env_cfg)
+    env_cfg = copy.deepcopy(_plain(env_cfg))  # a copy the caller may change without touching the training config
     if ranges == "paper":
         env_cfg["distribution"] = {**env_cfg.get("distribution", {}), "fixed": {}}
     return env_cfg
