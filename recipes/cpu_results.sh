@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The CPU runs behind docs/results.md: Table 6 (scooping: meta-RL, SAC on random simulators, SAC on
-# one fixed simulator, scripted) and Table 7 / Figure 9 (targeted scooping with 4 bad balls: meta-RL
-# with HER and the task representation, without HER, without the task representation).
+# Every method of Table 6 (scooping: meta-RL, SAC on random simulators, SAC on one fixed simulator,
+# scripted) and Table 7 / Figure 9 (targeted scooping with 4 bad balls: meta-RL with HER and the task
+# representation, without HER, without the task representation), side by side on one CPU machine.
+# docs/results.md gives the per-run commands behind its numbers; this runs all six at one budget.
 #
 #     bash recipes/cpu_results.sh                 # FRAMES=48000 HOURS=1.6 by default
 #     FRAMES=240000 HOURS=2 RUNS="scoop/meta_sac" bash recipes/cpu_results.sh
@@ -37,7 +38,9 @@ for run in $RUNS; do
   else
     args+=(experiment="$variant" evaluation.scripted=false)
   fi
-  nohup $PY "recipes/$bench.py" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
+  script=(recipes/scoop.py)   # targeted scooping is a config of the same script
+  [[ $bench == targeted_scoop ]] && script+=(--config-name targeted_scoop)
+  nohup $PY "${script[@]}" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
   pids+=($!)
   echo "started $bench/$variant (pid $!)"
 done
