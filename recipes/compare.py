@@ -19,8 +19,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_fluid.envs import paired_table, without_episodes
-from torchrl_fluid.training.compare import comparison_rows, paired_rows, results_markdown
+from torchrl_fluid.evaluation import paired_rows, paired_table, results_markdown, without_episodes
+from torchrl_fluid.training.compare import comparison_rows
 from torchrl_fluid.training.plots import plot_runs
 
 

@@ -21,8 +21,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
-                                without_episodes)
+from torchrl_fluid.evaluation import (can_pair, comparison_table, evaluate, paired_difference, paired_table,
+                                      record_episode, without_episodes)
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import load_trained, make_base_env, make_scripted_policy
 

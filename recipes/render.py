@@ -20,7 +20,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import record_episode
+from torchrl_fluid.evaluation import record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import load_trained
 

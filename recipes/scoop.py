@@ -29,13 +29,13 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
-                                without_episodes)
+from torchrl_fluid.evaluation import (can_pair, comparison_table, evaluate, paired_difference, paired_table,
+                                      record_episode, without_episodes)
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_config, load_checkpoint, make_agent,
-                                    make_behaviour_policy, make_buffer, make_collector, make_env,
-                                    make_scripted_policy, plot_curves, resolve_encoder, rng_state, save_checkpoint,
-                                    set_rng_state)
+                                    make_behaviour_policy, make_buffer, make_collector, make_scripted_policy,
+                                    make_training_env, make_updater, plot_curves, resolve_encoder, rng_state,
+                                    save_checkpoint, set_rng_state)
 
 CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor",
           "train/alpha", "eval/metric"]
@@ -76,19 +76,20 @@ def train(cfg: DictConfig) -> dict:
     encoder_path = resolve_encoder(cfg.encoder, cfg.env, run_dir, cfg.seed)
     task_repr = bool(cfg.algo.task_representation)
     B = int(cfg.train.env_batch_size)
-    env = make_env(cfg.env, B, cfg.seed, encoder_path, task_repr)
+    env = make_training_env(cfg.env, B, cfg.seed, encoder_path, task_repr)
     agent = make_agent(cfg.algo, env)
+    updater = make_updater(agent)  # Adam, soft target update, critic warm-up
     buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
     policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
     eval_policy = agent.policy(online=True)
-    eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
+    eval_env = make_training_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
     iteration, frames, best = 0, 0, None  # best: (check metric, iteration) of the kept controller
     if ckpt:
         best = tuple(ckpt["best"]) if ckpt.get("best") else None
         agent.load_state_dict(ckpt["agent"])
-        agent.optimizer.load_state_dict(ckpt["optimizer"])
+        updater.optimizer.load_state_dict(ckpt["optimizer"])
         buffer.load_state_dict(ckpt["buffer"])
         iteration, frames = int(ckpt["iteration"]), int(ckpt["frames"])
         print(f"resumed {ckpt_path} at iteration {iteration} ({frames} frames)")
@@ -145,7 +146,7 @@ def train(cfg: DictConfig) -> dict:
         losses = []
         for _ in range(int(cfg.train.updates_per_iteration)):
             sample = buffer.sample(int(cfg.train.num_trajectories), int(cfg.train.steps_per_trajectory))
-            losses.append(agent.update(sample))
+            losses.append(updater.update(sample))
         update_s = time.time() - t0
         iteration += 1
         frames += batch.numel()
@@ -179,7 +180,7 @@ def train(cfg: DictConfig) -> dict:
         if done or iteration % int(cfg.train.checkpoint_every) == 0:
             save_checkpoint({
                 "iteration": iteration, "frames": frames, "agent": agent.state_dict(),
-                "optimizer": agent.optimizer.state_dict(), "buffer": buffer.state_dict(), "rng": rng_state(),
+                "optimizer": updater.optimizer.state_dict(), "buffer": buffer.state_dict(), "rng": rng_state(),
                 "logger_run_id": logger.run_id, "config": OmegaConf.to_container(cfg, resolve=True),
                 "encoder_path": str(encoder_path), "best": best,
             }, ckpt_path)
@@ -205,15 +206,15 @@ def train(cfg: DictConfig) -> dict:
     # the scripted baseline acts in absolute actions, so on an env without env.residual
     baseline_env = eval_env
     if ev.get("scripted", True) and cfg.env.get("residual"):
-        baseline_env = make_env({**eval_env_config(cfg), "residual": None}, int(ev.batch_size), cfg.seed,
-                                encoder_path, task_repr)
+        baseline_env = make_training_env({**eval_env_config(cfg), "residual": None}, int(ev.batch_size), cfg.seed,
+                                         encoder_path, task_repr)
     if ev.get("scripted", True):  # a sweep evaluates the scripted baseline in one of its runs only
         results.append(run_protocol(int(ev.num_simulators), int(ev.trials), "scripted",
                                     make_scripted_policy(baseline_env), baseline_env))
     for setting in ev.transfer:
         env_cfg = eval_env_config(cfg)
         env_cfg["distribution"].update(OmegaConf.to_container(setting, resolve=True))
-        tenv = make_env(env_cfg, int(ev.batch_size), cfg.seed, encoder_path, task_repr)
+        tenv = make_training_env(env_cfg, int(ev.batch_size), cfg.seed, encoder_path, task_repr)
         tag = ",".join(f"{k}={v}" for k, v in OmegaConf.to_container(setting).items())
         results.append(run_protocol(int(ev.num_simulators), int(ev.trials), f"{cfg.variant} [{tag}]", eval_policy, tenv))
     table = comparison_table(results)

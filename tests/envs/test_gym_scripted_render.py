@@ -6,7 +6,8 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 import torchrl_fluid
-from torchrl_fluid.envs import ScriptedScoopPolicy, comparison_table, evaluate, make_env, record_episode
+from torchrl_fluid.envs import ScriptedScoopPolicy, make_env
+from torchrl_fluid.evaluation import comparison_table, evaluate, record_episode
 
 SMALL = dict(distribution={"resolutions": (64,)}, obs_grid=(16, 16))
 

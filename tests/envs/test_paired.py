@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from torchrl_fluid.envs import EvaluationResult, can_pair, paired_difference, paired_table, without_episodes
+from torchrl_fluid.evaluation import EvaluationResult, can_pair, paired_difference, paired_table, without_episodes
 
 SIMS = [{"solver": "mpm", "resolution": 64, "gravity": g, "stiffness": 700.0, "density_ratio": [0.9, 1.1]}
         for g in (20.0, 40.0, 60.0)]

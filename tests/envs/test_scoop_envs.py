@@ -7,8 +7,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_fluid
-from torchrl_fluid.envs import (EvaluationResult, ScriptedScoopPolicy, make_env, protocol_start_layouts, start_layouts,
-                                successes_by_layout, targeted_layout_statistics)
+from torchrl_fluid.envs import ScriptedScoopPolicy, make_env
+from torchrl_fluid.evaluation import (EvaluationResult, protocol_start_layouts, start_layouts, successes_by_layout,
+                                      targeted_layout_statistics)
 from torchrl_fluid.sim import MPMSimulator2D
 
 SMALL = dict(distribution={"resolutions": (64,)}, obs_grid=(16, 16))

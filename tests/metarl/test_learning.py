@@ -15,7 +15,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tests.metarl.helpers import train
 from torchrl_fluid.data import TrajectoryHER, TrajectoryReplayBuffer
 from torchrl_fluid.envs.toy import HiddenGainEnv, MultiGoalEnv
-from torchrl_fluid.objectives import make_meta_sac
+from torchrl_fluid.training import make_meta_sac
 from torchrl_fluid.transforms import TaskReorder
 
 NETS = dict(actor_cells=[64, 64], critic_cells=[64, 64], encoder_cells=[64, 64], lr=3e-3, encoder_lr=3e-3,

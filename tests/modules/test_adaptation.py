@@ -5,7 +5,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_fluid.envs.toy import HiddenGainEnv
 from torchrl_fluid.modules import product_of_gaussians
-from torchrl_fluid.objectives import make_meta_sac
+from torchrl_fluid.training import make_meta_sac
 
 CFG = dict(obs_keys=["observation"], latent_dim=3, context_length=4, actor_cells=[8], critic_cells=[8], encoder_cells=[8])
 

@@ -10,11 +10,8 @@ from torchrl_fluid.modules import (
     load_autoencoder,
     save_autoencoder,
 )
-from torchrl_fluid.modules.pretrain import (
-    env_velocity_fields,
-    pretrain_autoencoder,
-    simulator_velocity_fields,
-)
+from torchrl_fluid.modules.pretrain import pretrain_autoencoder
+from torchrl_fluid.training.velocity_fields import env_velocity_fields, simulator_velocity_fields
 
 
 def _convs(module, cls):

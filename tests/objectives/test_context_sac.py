@@ -1,10 +1,12 @@
-"""SAC v1 with z: the loss terms, where their gradients go, and the factory's checks."""
+"""SAC v1 with z: the loss terms, where their gradients go, its keys, the updater and the factory's checks."""
 import pytest
 import torch
+from tensordict import TensorDict
 
 from torchrl_fluid.data import TrajectoryReplayBuffer
 from torchrl_fluid.envs.toy import HiddenGainEnv, MultiGoalEnv
-from torchrl_fluid.objectives import ContextSACLoss, MetaSACConfig, make_meta_sac
+from torchrl_fluid.objectives import ContextSACLoss
+from torchrl_fluid.training import MetaSACConfig, MetaSACUpdater, make_meta_sac, make_optimizer
 
 SMALL = dict(obs_keys=["observation"], latent_dim=5, context_length=3, actor_cells=[16, 16],
              critic_cells=[16, 16], encoder_cells=[16, 16])
@@ -53,7 +55,7 @@ def test_update_changes_every_network_and_the_targets():
     agent, batch = _agent_and_batch()
     before = {n: p.detach().clone() for n, p in agent.loss_module.named_parameters()}
     target_before = agent.loss_module.sac_loss.target_value_network_params.clone()
-    out = agent.update(batch)
+    out = MetaSACUpdater(agent).update(batch)
     assert set(out) >= {"loss_actor", "loss_qvalue", "loss_value", "loss_kl"}
     changed = {n for n, p in agent.loss_module.named_parameters() if not torch.equal(p, before[n])}
     assert any(n.startswith("context_encoder") for n in changed)
@@ -67,7 +69,7 @@ def test_plain_sac_has_no_z_and_no_kl():
     assert agent.context_encoder is None and "z" not in agent.actor.in_keys
     losses = agent.loss_module(batch)
     assert float(losses["loss_kl"]) == 0.0
-    agent.update(batch)
+    MetaSACUpdater(agent).update(batch)
 
 
 def test_networks_follow_table5():
@@ -78,7 +80,7 @@ def test_networks_follow_table5():
         assert widths[:-1] == [300, 300, 300]
     enc = [m.out_features for m in agent.context_encoder.mlp.net if isinstance(m, torch.nn.Linear)]
     assert enc == [200, 200, 200, 2 * 20]
-    assert isinstance(agent.loss_module, ContextSACLoss) and agent.loss_module.sac_loss._version == 1
+    assert isinstance(agent.loss_module, ContextSACLoss) and agent.loss_module.sac_loss.value_network_params is not None
 
 
 def test_config_errors_name_the_problem():
@@ -243,8 +245,9 @@ def test_zero_mean_init_starts_the_deterministic_action_at_zero_and_the_mean_sti
     assert explored["action"].std() > 0.3  # only the mean is zeroed: the exploration noise is the usual one
     buf = TrajectoryReplayBuffer(50, 6, context_length=3, exclude_keys=zero.transient_keys)
     buf.extend(explored)
+    updater = MetaSACUpdater(zero)
     for _ in range(3):
-        zero.update(buf.sample(8, 4))
+        updater.update(buf.sample(8, 4))
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         trained = env.rollout(6, zero.policy(), break_when_any_done=False)
     assert trained["action"].abs().max() > 0  # the zeroed weights get gradients: the mean moves
@@ -265,22 +268,23 @@ def test_actor_delay_trains_only_the_critic_first_and_counts_through_a_checkpoin
     def same(a, b):
         return all(torch.equal(x, y) for x, y in zip(a.values(True, True), b.values(True, True)))
 
+    updater = MetaSACUpdater(agent)
     for _ in range(2):
-        assert agent.actor_frozen
-        agent.update(buf.sample(8, 4))
+        assert updater.actor_frozen
+        updater.update(buf.sample(8, 4))
     assert same(sac.actor_network_params, actor0) and torch.equal(sac.log_alpha, alpha0)  # the actor waited
     assert not same(sac.qvalue_network_params, q0)  # while the critic learned
-    assert int(agent.num_updates) == 2 and not agent.actor_frozen
+    assert int(agent.num_updates) == 2 and not updater.actor_frozen
 
     # the counter is part of the saved agent: a fresh agent loaded from it is past the warm-up too
     fresh = make_meta_sac({**SMALL, "actor_delay": 2}, env.observation_spec, env.action_spec)
     fresh.load_state_dict(agent.state_dict())
-    assert int(fresh.num_updates) == 2 and not fresh.actor_frozen
+    assert int(fresh.num_updates) == 2 and not MetaSACUpdater(fresh).actor_frozen
     old = {k: v for k, v in agent.state_dict().items() if k != "num_updates"}  # saved before the counter existed
     fresh.load_state_dict(old)
     assert int(fresh.num_updates) == 0
 
-    agent.update(buf.sample(8, 4))
+    updater.update(buf.sample(8, 4))
     assert not same(sac.actor_network_params, actor0) and not torch.equal(sac.log_alpha, alpha0)  # then it moves
 
 
@@ -288,3 +292,89 @@ def test_actor_delay_trains_only_the_critic_first_and_counts_through_a_checkpoin
 def test_actor_delay_must_be_a_non_negative_int(bad):
     with pytest.raises(ValueError, match="actor_delay must be an int >= 0"):
         MetaSACConfig(actor_delay=bad)
+
+
+def _renamed(batch, names):
+    """``batch`` with its root entries renamed (``names``: old -> new) and ``("next", "reward")`` moved to
+    ``("next", "r")`` inside the transitions."""
+    batch = batch.clone()
+    out = TensorDict({names.get(k, k): v for k, v in batch.items()}, batch_size=batch.batch_size)
+    trans = out[names.get("transitions", "transitions")]
+    trans.rename_key_(("next", "reward"), ("next", "r"))
+    return out
+
+
+def test_set_keys_renames_what_the_loss_reads_and_reaches_sacloss():
+    agent, batch = _agent_and_batch()
+    loss = agent.loss_module
+    batch.set("context_mask", torch.rand(batch["context_mask"].shape) > 0.4)  # a mask that changes z
+    torch.manual_seed(1)
+    ref = loss(batch.clone())
+    names = {"transitions": "tuples", "context": "first_tuples", "context_mask": "first_valid"}
+    loss.set_keys(reward="r", **{k: v for k, v in names.items()})
+    assert loss.tensor_keys.transitions == "tuples" and loss.tensor_keys.reward == "r"
+    assert loss.sac_loss.tensor_keys.reward == "r"  # the shared key is SACLoss's too
+    assert loss.sac_loss.value_estimator.tensor_keys.reward == "r"  # and its value estimator's
+    torch.manual_seed(1)
+    out = loss(_renamed(batch, names))
+    for key in ref.keys():  # the same loss, read from the new names
+        assert torch.equal(out[key], ref[key]), key
+    torch.manual_seed(1)
+    unmasked = _renamed(batch, names).exclude("first_valid")
+    assert not torch.equal(loss(unmasked)["kl"], ref["kl"])  # so the renamed mask was read
+    with pytest.raises(ValueError, match="needs 'tuples'"):
+        loss(batch)  # the old names are no longer read
+    loss.set_keys(transitions=None, reward=None)  # None restores the default
+    assert loss.tensor_keys.transitions == "transitions" and loss.sac_loss.tensor_keys.reward == "reward"
+
+
+def test_set_keys_renames_the_demonstration_flag():
+    agent, buf = _bc_agent_and_batch()
+    loss = agent.loss_module
+    batch = buf.sample(16, 4)
+    expected = float(batch["transitions", "demonstration"].float().mean())
+    batch["transitions"].rename_key_("demonstration", "shown")
+    assert float(loss(batch)["bc_demos"]) == 0.0  # under the default name no demonstration is found
+    loss.set_keys(demonstration="shown")
+    assert float(loss(batch)["bc_demos"]) == pytest.approx(expected) and expected > 0.0
+
+
+def test_the_z_key_of_the_config_is_the_loss_key_the_networks_read():
+    env = HiddenGainEnv(batch_size=8, horizon=6)
+    agent = make_meta_sac({**SMALL, "z_key": "latent"}, env.observation_spec, env.action_spec)
+    assert agent.loss_module.tensor_keys.z == "latent" and "latent" in agent.actor.in_keys
+    buf = TrajectoryReplayBuffer(50, 6, context_length=3, exclude_keys=agent.transient_keys)
+    with torch.no_grad():
+        buf.extend(env.rollout(6, agent.policy(), break_when_any_done=False))
+    losses = agent.loss_module(buf.sample(8, 4))  # the actor finds "latent": the loss wrote it there
+    assert torch.isfinite(losses["loss_actor"])
+
+
+def test_set_keys_rejects_an_unknown_name_listing_the_valid_ones():
+    agent, _ = _agent_and_batch()
+    with pytest.raises(ValueError, match=r"unknown key name\(s\) \['transition'\]; valid names: \['transitions', "
+                                         r"'context', 'context_mask', 'z', 'demonstration', 'action'"):
+        agent.loss_module.set_keys(transition="tuples")
+    assert agent.loss_module.tensor_keys.transitions == "transitions"  # nothing changed
+
+
+def test_the_loss_starts_from_the_keys_of_its_sacloss():
+    from torchrl.objectives import SACLoss
+
+    env = HiddenGainEnv(batch_size=2)
+    agent = make_meta_sac({**SMALL, "use_context": False}, env.observation_spec, env.action_spec)
+    sac = SACLoss(agent.actor, agent.qvalue, agent.value, target_entropy=-1.0)
+    sac.set_keys(action="act")
+    assert ContextSACLoss(sac).tensor_keys.action == "act"
+
+
+def test_the_optimiser_lives_beside_the_agent_with_the_configured_rates():
+    env = HiddenGainEnv(batch_size=2)
+    agent = make_meta_sac({**SMALL, "lr": 1e-3, "encoder_lr": 2e-4}, env.observation_spec, env.action_spec)
+    assert not any(isinstance(v, torch.optim.Optimizer) for v in vars(agent).values())
+    sac_group, enc_group = make_optimizer(agent).param_groups
+    assert (sac_group["lr"], enc_group["lr"]) == (1e-3, 2e-4)
+    assert {id(p) for p in enc_group["params"]} == {id(p) for p in agent.context_encoder.parameters()}
+    assert {id(p) for p in sac_group["params"]} == {id(p) for p in agent.loss_module.sac_loss.parameters()}
+    with pytest.raises(ValueError, match="agent must be a MetaSACAgent"):
+        MetaSACUpdater(agent.loss_module)

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_fluid.training import RunLogger, comparison_rows, paired_rows, plot_runs, read_scalars, results_markdown
+from torchrl_fluid.evaluation import paired_rows, results_markdown
+from torchrl_fluid.training import RunLogger, comparison_rows, plot_runs, read_scalars
 
 ROOT = Path(__file__).resolve().parents[2]
 

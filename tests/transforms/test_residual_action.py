@@ -8,7 +8,7 @@ from torchrl.envs.utils import check_env_specs
 import torchrl_fluid
 from torchrl_fluid.envs import ScriptedScoopPolicy
 from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
-from torchrl_fluid.training import make_behaviour_policy, make_env, make_scripted_policy
+from torchrl_fluid.training import make_behaviour_policy, make_scripted_policy, make_training_env
 from torchrl_fluid.training.factories import uses_residual
 from torchrl_fluid.transforms import ResidualAction
 
@@ -111,10 +111,10 @@ def encoder(tmp_path):
 def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     cfg = {"name": "Scoop2D", "obs_grid": [16, 16], "distribution": {"resolutions": [64]},
            "residual": {"base": "scripted", "scale": 0.3}}
-    env = make_env(cfg, 2, 0, encoder)
+    env = make_training_env(cfg, 2, 0, encoder)
     assert uses_residual(env) and isinstance(env.transform[-1], ResidualAction)
     assert env.transform[-1].scale == 0.3
-    assert not uses_residual(make_env({**cfg, "residual": None}, 2, 0, encoder))
+    assert not uses_residual(make_training_env({**cfg, "residual": None}, 2, 0, encoder))
     with pytest.raises(ValueError, match="scripted baseline needs an env without env.residual"):
         make_scripted_policy(env)
     # on the residual env the demonstrator is the zero residual (the scripted controller itself)
@@ -122,13 +122,13 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
                                          300)
     td = env.rollout(3, behaviour, break_when_any_done=False)
     assert torch.equal(td["action"], torch.zeros_like(td["action"])) and bool(td["demonstration"].all())
-    plain = make_env({**cfg, "residual": None}, 2, 0, encoder)
+    plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
     shown = plain.rollout(3, make_scripted_policy(plain), break_when_any_done=False)
     torch.testing.assert_close(td["next", "applied_action"], shown["action"])
     assert env.transform[-1].base_key is None and "base_action" not in env.observation_spec.keys()
     from torchrl_fluid.training import make_agent
 
-    seen = make_env({**cfg, "residual": {**cfg["residual"], "observe_base": True}}, 2, 0, encoder)
+    seen = make_training_env({**cfg, "residual": {**cfg["residual"], "observe_base": True}}, 2, 0, encoder)
     assert seen.transform[-1].base_key == "base_action"
     agent = make_agent({"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, seen)
     assert "base_action" in agent.actor.in_keys and "base_action" not in make_agent(
@@ -136,7 +136,7 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     for bad, message in (({"base": "pid", "scale": 0.3}, "must be one of"), ({"base": "scripted"}, "needs a 'scale'"),
                          ({"scale": 0.3, "gain": 2}, "unknown keys")):
         with pytest.raises(ValueError, match=message):
-            make_env({**cfg, "residual": bad}, 2, 0, encoder)
+            make_training_env({**cfg, "residual": bad}, 2, 0, encoder)
 
 
 def test_an_untrained_zero_mean_agent_on_the_residual_env_is_the_scripted_controller(encoder):
@@ -147,16 +147,16 @@ def test_an_untrained_zero_mean_agent_on_the_residual_env_is_the_scripted_contro
     cfg = {"name": "Scoop2D", "obs_grid": [16, 16], "distribution": {"resolutions": [64]},
            "residual": {"base": "scripted", "scale": 0.3, "observe_base": True}}
     small = {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8], "latent_dim": 4, "context_length": 4}
-    env = make_env(cfg, 2, 0, encoder)
+    env = make_training_env(cfg, 2, 0, encoder)
     agent = make_agent({"agent": {**small, "zero_mean_init": True}}, env)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         acted = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
-    plain = make_env({**cfg, "residual": None}, 2, 0, encoder)
+    plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
     shown = plain.rollout(STEPS, make_scripted_policy(plain), break_when_any_done=False)
     torch.testing.assert_close(acted["next", "applied_action"], shown["action"])
     torch.testing.assert_close(acted["next", "spoon"], shown["next", "spoon"])
     # the default initialisation already corrects the scripted controller before any training
-    env = make_env(cfg, 2, 0, encoder)
+    env = make_training_env(cfg, 2, 0, encoder)
     agent = make_agent({"agent": small}, env)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         moved = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
@@ -236,12 +236,12 @@ def test_the_position_choice_is_blind_to_the_task_so_a_relabelled_trajectory_is_
 def test_env_config_reads_the_choice_mode(encoder):
     cfg = {"name": "TargetedScoop2D", "obs_grid": [16, 16], "distribution": {"resolutions": [64]},
            "residual": {"base": "scripted", "scale": 0.01, "choose_target": "position"}}
-    env = make_env(cfg, 2, 0, encoder)
+    env = make_training_env(cfg, 2, 0, encoder)
     residual = env.transform[-1]
     assert residual.choice_key == "target_choice" and residual.base.choice_mode == "position"
-    assert make_env({**cfg, "residual": {**cfg["residual"], "choose_target": True}}, 2, 0,
-                    encoder).transform[-1].base.choice_mode == "rank"
+    assert make_training_env({**cfg, "residual": {**cfg["residual"], "choose_target": True}}, 2, 0,
+                             encoder).transform[-1].base.choice_mode == "rank"
     with pytest.raises(ValueError, match="choose_target must be true, false, or one of"):
-        make_env({**cfg, "residual": {**cfg["residual"], "choose_target": "nearest"}}, 2, 0, encoder)
+        make_training_env({**cfg, "residual": {**cfg["residual"], "choose_target": "nearest"}}, 2, 0, encoder)
     with pytest.raises(ValueError, match="choice_mode must be one of"):
         ScriptedScoopPolicy(2, ((-1, -1, -1), (1, 1, 1)), choice_mode="nearest")

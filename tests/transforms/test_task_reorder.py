@@ -7,7 +7,8 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_fluid.envs.toy import MultiGoalEnv
-from torchrl_fluid.transforms import TaskReorder, reorder_by_task
+from torchrl_fluid.envs.tasks import reorder_by_task
+from torchrl_fluid.transforms import TaskReorder
 
 
 def _known():

@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from ..transforms.task_reorder import DEFAULT_BALL_KEYS, reorder_by_task
+from ..envs.tasks import DEFAULT_BALL_KEYS, reorder_by_task
 
 RewardFn = Callable[[TensorDictBase, torch.Tensor], torch.Tensor]
 MASK_KEY = ("collector", "mask")

@@ -20,8 +20,6 @@ from gymnasium import spaces
 
 from ..sim.runtime import ensure_taichi
 
-from .. import GYM_IDS  # noqa: F401  (registered in torchrl_fluid/__init__.py)
-
 
 class FluidGymEnv(gym.Env):
     """A single-scene gymnasium.Env over a batched TorchRL benchmark env.

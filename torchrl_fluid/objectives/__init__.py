@@ -1,5 +1,5 @@
-"""Losses and agent factories: SAC v1 with a latent z and the context encoder's KL term."""
-from .agent import MetaSACAgent, MetaSACConfig, make_meta_sac
-from .context_sac import ContextSACLoss
+"""Losses: SAC v1 with a latent z and the context encoder's KL term (the agent that uses it is
+built by :mod:`torchrl_fluid.training.agent`)."""
+from .context_sac import SAC_KEYS, ContextSACLoss
 
-__all__ = ["ContextSACLoss", "MetaSACAgent", "MetaSACConfig", "make_meta_sac"]
+__all__ = ["ContextSACLoss", "SAC_KEYS"]

@@ -10,7 +10,7 @@ target see ``z.detach()``, so the actor's gradient never reaches the encoder
 (SACLoss does not detach the actor's inputs; the z it reads is detached here).
 
 With ``bc_weight > 0`` the actor also imitates the demonstrations in the
-batch (transitions whose ``demo_key`` entry is true, written by
+batch (transitions whose ``demonstration`` entry is true, written by
 :class:`~torchrl_fluid.modules.PrefillPolicy`), behind the Q-filter of Nair et
 al. 2018 ("Overcoming exploration in RL with demonstrations"): a demonstrated
 action pulls the actor's deterministic action only where the critic rates it
@@ -22,12 +22,19 @@ demonstration out.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import LossModule, SACLoss
 
 from ..modules.context_encoder import ContextEncoder, kl_to_standard_normal
+
+#: The keys of :class:`ContextSACLoss` that are :class:`~torchrl.objectives.SACLoss`'s too: setting one
+#: sets it on the wrapped SACLoss, which reads them in its loss terms and its value estimator.
+SAC_KEYS = ("action", "state_action_value", "value", "reward", "done", "terminated", "priority_weight")
 
 
 class ContextSACLoss(LossModule):
@@ -35,15 +42,19 @@ class ContextSACLoss(LossModule):
 
     Args:
         sac_loss: a :class:`SACLoss` built with a value network (v1), whose
-            actor/Q/value networks read ``z_key`` when an encoder is given.
+            actor/Q/value networks read the ``z`` key when an encoder is given.
         context_encoder: the :class:`ContextEncoder`, or ``None`` for plain SAC
-            (then the input needs no ``"context"``).
+            (then the input needs no context).
         kl_weight: beta of equation (7).
-        z_key: where z is written for the networks.
         bc_weight: weight of the behaviour-cloning term on demonstrated
             transitions (0: plain SAC, the paper).
-        demo_key: the bool entry that marks a demonstrated transition.
         bc_filter: apply the Q-filter (False: imitate every demonstration).
+
+    Keys: every tensordict entry it reads or writes is a field of
+    :attr:`tensor_keys` (TorchRL's convention); rename them with :meth:`set_keys`,
+    e.g. ``loss.set_keys(z="latent", action="act")``. Those it shares with
+    SACLoss (:data:`SAC_KEYS`) start as the wrapped SACLoss's own and are set
+    on it too.
 
     Input: a tensordict of batch size ``[M]`` (M trajectories), as returned by
     :meth:`torchrl_fluid.data.TrajectoryReplayBuffer.sample`, with
@@ -61,13 +72,44 @@ class ContextSACLoss(LossModule):
     qvalue + kl).
     """
 
+    @dataclass
+    class _AcceptedKeys:
+        """The tensordict keys the loss reads and writes (defaults shown); set them with ``set_keys``.
+
+        Attributes:
+            transitions: the sampled SAC tuples, batch ``[M, L]``.
+            context: the first T tuples of the same trajectories, batch ``[M, T]`` (read by the encoder).
+            context_mask: optional bool ``[M, T]``, the valid context tuples.
+            z: where the inferred latent is written in the tuples (root and ``"next"``) for the networks.
+            demonstration: the bool entry of a tuple that marks a demonstrated action.
+            action, state_action_value, value, reward, done, terminated, priority_weight:
+                SACLoss's keys of the same names (:data:`SAC_KEYS`), read inside the tuples.
+        """
+
+        transitions: NestedKey = "transitions"
+        context: NestedKey = "context"
+        context_mask: NestedKey = "context_mask"
+        z: NestedKey = "z"
+        demonstration: NestedKey = "demonstration"
+        action: NestedKey = "action"
+        state_action_value: NestedKey = "state_action_value"
+        value: NestedKey = "state_value"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        priority_weight: NestedKey = "priority_weight"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
     def __init__(self, sac_loss: SACLoss, context_encoder: ContextEncoder | None = None,
-                 kl_weight: float = 0.1, z_key: str = "z", bc_weight: float = 0.0,
-                 demo_key: str = "demonstration", bc_filter: bool = True):
+                 kl_weight: float = 0.1, bc_weight: float = 0.0, bc_filter: bool = True):
         super().__init__()
         if not isinstance(sac_loss, SACLoss):
             raise ValueError(f"sac_loss must be a torchrl SACLoss; got {type(sac_loss).__name__}")
-        if getattr(sac_loss, "_version", 1) != 1:
+        # SACLoss has no public version flag; v1 is the one built with a value network, whose
+        # parameters it keeps as the public attribute value_network_params (None in v2)
+        if getattr(sac_loss, "value_network_params", None) is None:
             raise ValueError("sac_loss must be SAC v1 (built with a value_network): the paper's critic is double Q + value")
         if kl_weight < 0:
             raise ValueError(f"kl_weight must be >= 0; got {kl_weight}")
@@ -76,17 +118,40 @@ class ContextSACLoss(LossModule):
         self.sac_loss = sac_loss
         self.context_encoder = context_encoder
         self.kl_weight = float(kl_weight)
-        self.z_key = z_key
         self.bc_weight = float(bc_weight)
-        self.demo_key = demo_key
         self.bc_filter = bool(bc_filter)
+        for name in SAC_KEYS:  # start from the keys the wrapped SACLoss already reads
+            setattr(self.tensor_keys, name, getattr(sac_loss.tensor_keys, name))
+
+    def set_keys(self, **kwargs) -> None:
+        """Rename tensordict keys (fields of :attr:`tensor_keys`; ``None`` restores a default).
+
+        The keys shared with SACLoss (:data:`SAC_KEYS`) are set on the wrapped SACLoss too.
+        The networks must read the same names (e.g. ``z``, ``action``): build them with those keys.
+
+        Raises:
+            ValueError: a name that is not a key of this loss (the message lists the valid names).
+        """
+        valid = [f.name for f in fields(self._AcceptedKeys)]
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise ValueError(f"ContextSACLoss.set_keys: unknown key name(s) {unknown}; valid names: {valid}")
+        super().set_keys(**kwargs)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        """Called by :meth:`set_keys`: hand the keys SACLoss shares to it (it owns the value estimator)."""
+        shared = {name: getattr(self.tensor_keys, name) for name in kwargs if name in SAC_KEYS}
+        if shared:
+            self.sac_loss.set_keys(**shared)
 
     def infer_z(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(z sample with gradient, loc, scale) of q(z | context), one row per trajectory."""
-        context = batch.get("context", None)
+        keys = self.tensor_keys
+        context = batch.get(keys.context, None)
         if context is None:
-            raise ValueError("ContextSACLoss with a context encoder needs a 'context' entry (first-T tuples per trajectory)")
-        loc, scale = self.context_encoder(context, batch.get("context_mask", None))
+            raise ValueError(f"ContextSACLoss with a context encoder needs a {keys.context!r} entry "
+                             "(the first T tuples of each trajectory)")
+        loc, scale = self.context_encoder(context, batch.get(keys.context_mask, None))
         z = loc + scale * torch.randn_like(loc)
         return z, loc, scale
 
@@ -94,19 +159,20 @@ class ContextSACLoss(LossModule):
         """min over the Q-networks of Q(s, action), with the critics' parameters detached; shape (N,)."""
         sac = self.sac_loss
         td_q = td.select(*sac.qvalue_network.in_keys, strict=False).clone(False)
-        td_q.set(sac.tensor_keys.action, action)
+        td_q.set(self.tensor_keys.action, action)
         values = []
         for params in sac.qvalue_network_params.detach().unbind(0):  # one parameter set per Q-network
             with params.to_module(sac.qvalue_network):
-                values.append(sac.qvalue_network(td_q.clone(False)).get(sac.tensor_keys.state_action_value))
+                values.append(sac.qvalue_network(td_q.clone(False)).get(self.tensor_keys.state_action_value))
         return torch.stack(values).min(0)[0].squeeze(-1)
 
     def bc_loss(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(weighted BC loss, demonstrated fraction, kept fraction) on flat transitions ``td``."""
         zero = torch.zeros(())
-        if self.bc_weight == 0.0 or self.demo_key not in td.keys():
+        demo_key = self.tensor_keys.demonstration
+        if self.bc_weight == 0.0 or demo_key not in td.keys(True):
             return zero, zero, zero
-        demo = td.get(self.demo_key).reshape(td.shape[0], -1)[:, 0].bool()
+        demo = td.get(demo_key).reshape(td.shape[0], -1)[:, 0].bool()
         if not demo.any():
             return zero, zero, zero
         d = td[demo]
@@ -114,7 +180,7 @@ class ContextSACLoss(LossModule):
         with set_exploration_type(ExplorationType.DETERMINISTIC), sac.actor_network_params.to_module(
                 sac.actor_network, preserve_module_state=False):
             own = sac.actor_network.get_dist(d.clone(False)).deterministic_sample
-        shown = d.get(sac.tensor_keys.action)
+        shown = d.get(self.tensor_keys.action)
         if self.bc_filter:
             with torch.no_grad():
                 keep = (self.q_min(d, shown) > self.q_min(d, own.detach())).to(own.dtype)
@@ -124,20 +190,21 @@ class ContextSACLoss(LossModule):
         return loss, demo.float().mean(), keep.mean()
 
     def forward(self, batch: TensorDictBase) -> TensorDictBase:
-        trans = batch.get("transitions", None)
+        keys = self.tensor_keys
+        trans = batch.get(keys.transitions, None)
         if trans is None or trans.batch_dims != 2:
-            raise ValueError("input needs 'transitions' of batch size [M, L] (from TrajectoryReplayBuffer.sample)")
+            raise ValueError(f"input needs {keys.transitions!r} of batch size [M, L] (from TrajectoryReplayBuffer.sample)")
         m, l = trans.batch_size
         if self.context_encoder is not None:
             z, loc, scale = self.infer_z(batch)
             kl = kl_to_standard_normal(loc, scale).mean()
             z_steps = z.unsqueeze(1).expand(m, l, z.shape[-1])
             with_grad = trans.clone(False)
-            with_grad.set(self.z_key, z_steps)
-            with_grad.set(("next", self.z_key), z_steps.detach())
+            with_grad.set(keys.z, z_steps)
+            with_grad.set(_next(keys.z), z_steps.detach())
             detached = trans.clone(False)
-            detached.set(self.z_key, z_steps.detach())
-            detached.set(("next", self.z_key), z_steps.detach())
+            detached.set(keys.z, z_steps.detach())
+            detached.set(_next(keys.z), z_steps.detach())
         else:
             kl = torch.zeros(())
             with_grad = detached = trans
@@ -159,7 +226,9 @@ class ContextSACLoss(LossModule):
             "bc_demos": bc_demos,
             "bc_kept": bc_kept,
             "kl": kl.detach(),
-            "alpha": sac._alpha,
+            # SACLoss's public log_alpha; its private _alpha is the same value (it also clamps log_alpha
+            # to min/max_alpha in place, which actor_loss above has already done)
+            "alpha": sac.log_alpha.detach().exp(),
             "entropy": -meta["log_prob"].mean(),
         }, batch_size=[])
 
@@ -167,3 +236,8 @@ class ContextSACLoss(LossModule):
     def total(losses: TensorDictBase, skip: tuple[str, ...] = ()) -> torch.Tensor:
         """Sum of the ``loss_*`` terms, less those named in ``skip``."""
         return sum(v for k, v in losses.items() if k.startswith("loss_") and k not in skip)
+
+
+def _next(key: NestedKey) -> tuple:
+    """``key`` under ``"next"``."""
+    return ("next", *key) if isinstance(key, tuple) else ("next", key)

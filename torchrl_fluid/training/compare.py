@@ -1,20 +1,18 @@
-"""Tables across finished runs: the paper's Table 6/7 form from each run's ``results.json``.
+"""Finished runs side by side: each run folder's ``results.json`` as rows of one comparison.
 
 A training recipe ends by writing ``results.json`` into its run folder (the
 final protocol for the trained controller, optionally the scripted baseline
 and transfer settings); ``recipes/evaluate.py`` writes a list of the same
-summaries. :func:`comparison_rows` reads either kind, :func:`results_markdown`
-lays them out one row per method, with the training budget beside the score
-so runs of unequal length are not compared unawares. :func:`paired_rows` pairs
-each method with a baseline evaluated on the same simulators.
+summaries. :func:`comparison_rows` reads either kind into rows, with the
+training budget beside each trained method's score; the tables and the
+paired comparison of those rows are :func:`torchrl_fluid.evaluation.results_markdown`
+and :func:`torchrl_fluid.evaluation.paired_rows`.
 """
 from __future__ import annotations
 
 import json
 from collections.abc import Mapping
 from pathlib import Path
-
-from ..envs.evaluation import EvaluationResult, can_pair, paired_difference
 
 
 def load_results(run_dir: str | Path) -> dict:
@@ -50,36 +48,3 @@ def comparison_rows(runs: Mapping[str, str | Path]) -> list[dict]:
                          "frames": data.get("frames") if trained_here else None,
                          "train_hours": data.get("train_hours") if trained_here else None})
     return rows
-
-
-def results_markdown(rows: list[dict]) -> str:
-    """The rows of :func:`comparison_rows` as a Markdown table."""
-    lines = ["| method | metric | mean | std over simulators | stderr | simulators x trials | frames | train hours |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        frames = f"{r['frames']:,}" if r.get("frames") is not None else "-"
-        hours = f"{r['train_hours']:.2f}" if r.get("train_hours") is not None else "-"
-        lines.append(f"| {r['label']} | {r['metric']} | {r['mean']:.3f} | {r['std_over_simulators']:.3f} | "
-                     f"{r.get('stderr', float('nan')):.3f} | {r['num_simulators']} x {r['trials']} | {frames} | {hours} |")
-    return "\n".join(lines)
-
-
-def paired_rows(rows: list[dict], against: str = "scripted") -> list[dict]:
-    """Each row of :func:`comparison_rows` minus the ``against`` row met on the same simulators.
-
-    A row pairs with the first baseline row (label ``against``, or ``against [setting]``)
-    whose simulators and trials are its own, so a transfer setting pairs with the
-    baseline's run of that setting. Rows written without per-episode values, or
-    with no such baseline, are left out.
-    """
-    base = [r for r in rows if r["label"] == against or r["label"].startswith(f"{against} [")]
-    pairs = []
-    for row in rows:
-        if row in base or "values" not in row:
-            continue
-        a = EvaluationResult.from_summary(row)
-        for b in (EvaluationResult.from_summary(b) for b in base if "values" in b):
-            if can_pair(a, b):
-                pairs.append(paired_difference(a, b))
-                break
-    return pairs

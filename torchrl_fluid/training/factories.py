@@ -1,4 +1,4 @@
-"""``make_*`` factories the recipes compose: env, encoder, agent, buffer, collector, policies.
+"""``make_*`` factories the recipes compose: env, encoder, agent and its updater, buffer, collector, policies.
 
 Each takes a plain mapping (a hydra config section turned into a container)
 so the recipes stay short and a user can call the same factories from their
@@ -17,15 +17,15 @@ import torch
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
-from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
+from ..envs import DEFAULT_BALL_KEYS, ScriptedScoopPolicy, make_env as make_benchmark_env
 from ..envs.scripted import CHOICE_MODES, TARGET_CHOICE_KEY
 from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
-from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
-from ..objectives import make_meta_sac
-from ..objectives.agent import DEFAULT_OBS_KEYS
+from ..modules.pretrain import pretrain_autoencoder
 from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
-from ..transforms.task_reorder import DEFAULT_BALL_KEYS
+from .agent import DEFAULT_OBS_KEYS, MetaSACAgent, make_meta_sac
+from .updates import MetaSACUpdater
+from .velocity_fields import env_velocity_fields
 
 log = logging.getLogger("torchrl_fluid.training")
 
@@ -52,7 +52,7 @@ def _plain(cfg) -> dict:
 
 def _env_options(env_cfg: Mapping) -> tuple[str, dict]:
     cfg = _plain(env_cfg)
-    cfg.pop("residual", None)  # a transform of make_env, not an option of the benchmark env
+    cfg.pop("residual", None)  # a transform of make_training_env, not an option of the benchmark env
     name = cfg.pop("name", None)
     if name is None:
         raise ValueError("the env config needs a 'name' (Scoop2D or TargetedScoop2D)")
@@ -97,9 +97,10 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
     return env_cfg
 
 
-def make_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path,
-             task_representation: bool = True, **overrides) -> TransformedEnv:
-    """The training/evaluation env: benchmark env, velocity encoding, task reordering, init tracking.
+def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path,
+                      task_representation: bool = True, **overrides) -> TransformedEnv:
+    """The env an agent trains and is evaluated on: benchmark env, velocity encoding, task reordering,
+    init tracking (the benchmark env alone is :func:`make_base_env`, by name :func:`torchrl_fluid.make_env`).
 
     Observations the agent reads: ``velocity_features`` (the frozen encoder's
     features; the raw field is dropped), ``spoon``, ``balls``, ``task``
@@ -150,14 +151,14 @@ def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction
 
 
 def uses_residual(env) -> bool:
-    """Whether ``env`` (a :func:`make_env` env) acts through a :class:`ResidualAction`."""
+    """Whether ``env`` (a :func:`make_training_env` env) acts through a :class:`ResidualAction`."""
     transform = getattr(env, "transform", None)
     transforms = transform if isinstance(transform, Compose) else [transform]
     return any(isinstance(t, ResidualAction) for t in transforms)
 
 
 def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True):
-    """A picklable zero-argument constructor of :func:`make_env` (for multi-process collectors)."""
+    """A picklable zero-argument constructor of :func:`make_training_env` (for multi-process collectors)."""
     return functools.partial(_build_in_worker, _plain(env_cfg), batch_size, seed, str(encoder_path), task_representation)
 
 
@@ -165,7 +166,7 @@ def _build_in_worker(env_cfg, batch_size, seed, encoder_path, task_representatio
     from ..sim import init_taichi
 
     init_taichi("cpu", num_threads=1)  # a worker process starts its own Taichi runtime
-    return make_env(env_cfg, batch_size, seed, encoder_path, task_representation)
+    return make_training_env(env_cfg, batch_size, seed, encoder_path, task_representation)
 
 
 # ------------------------------------------------------------------ encoder
@@ -217,14 +218,20 @@ def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path,
 
 
 # -------------------------------------------------------------------- agent
-def make_agent(algo_cfg: Mapping, env):
-    """The SAC agent (with z when ``algo.use_context``) for ``env``'s specs (Table 5 widths by default)."""
+def make_agent(algo_cfg: Mapping, env) -> MetaSACAgent:
+    """The SAC agent (with z when ``algo.use_context``) for ``env``'s specs (Table 5 widths by default):
+    networks and loss; :func:`make_updater` builds what trains it."""
     cfg = _plain(algo_cfg)
     agent_cfg = dict(cfg.get("agent", {}))
     agent_cfg["use_context"] = bool(cfg.get("use_context", True))
     if "obs_keys" not in agent_cfg and BASE_ACTION_KEY in env.observation_spec.keys():
         agent_cfg["obs_keys"] = (*DEFAULT_OBS_KEYS, BASE_ACTION_KEY)  # env.residual.observe_base
     return make_meta_sac(agent_cfg, env.observation_spec, env.action_spec)
+
+
+def make_updater(agent: MetaSACAgent) -> MetaSACUpdater:
+    """The agent's optimiser (Adam at ``algo.agent.lr`` / ``encoder_lr``), soft target updater and update step."""
+    return MetaSACUpdater(agent)
 
 
 def make_buffer(buffer_cfg: Mapping, env, agent, task_representation: bool = True, seed: int = 0) -> TrajectoryReplayBuffer:
@@ -360,7 +367,7 @@ def load_trained(checkpoint, batch_size: int, distribution: Mapping | None = Non
         raise FileNotFoundError(f"the checkpoint's velocity encoder {ckpt['encoder_path']} is gone (also not beside "
                                 f"the checkpoint); it is needed to rebuild the observations")
     task_repr = bool(cfg["algo"].get("task_representation", True))
-    env = make_env(env_cfg, batch_size, seed, encoder, task_repr)
+    env = make_training_env(env_cfg, batch_size, seed, encoder, task_repr)
     agent = make_agent(cfg["algo"], env)
     agent.load_state_dict(ckpt["agent"])
     agent.eval()

@@ -1,12 +1,14 @@
-"""Build the whole z-conditioned SAC agent of the paper from a config.
+"""Build the z-conditioned SAC agent of the paper (Table 5) from a config: networks and loss.
 
 ``make_meta_sac(config, observation_spec, action_spec)`` returns a
 :class:`MetaSACAgent` holding the actor pi(a | s, g, z), the double Q network
 Q(s, a, g, z), the value network V(s, g, z) (Table 5: 3 x 300 ReLU each), the
-parameter encoder q(z | s, a, s') (3 x 200), the :class:`ContextSACLoss` over
-TorchRL's SACLoss v1, its soft target updater and an optimiser. With
-``use_context=False`` the same factory builds plain SAC (no z anywhere), the
-baseline of the transfer experiments.
+parameter encoder q(z | s, a, s') (3 x 200) and the
+:class:`~torchrl_fluid.objectives.ContextSACLoss` over TorchRL's SACLoss v1.
+With ``use_context=False`` the same factory builds plain SAC (no z anywhere),
+the baseline of the transfer experiments. What trains it (the optimiser, the
+soft target update, the update step) is :mod:`torchrl_fluid.training.updates`,
+as in a TorchRL script: loss module here, optimiser beside it.
 
 The config is a dataclass; :meth:`MetaSACConfig.from_dict` accepts a plain
 mapping (e.g. an omegaconf ``DictConfig`` turned into a container).
@@ -20,12 +22,12 @@ import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
-from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.objectives import SACLoss
 
 from ..modules.adaptation import AdaptivePolicy
 from ..modules.context_encoder import ContextEncoder
 from ..modules.mlp import KeyedMLP, event_shapes_from_spec
-from .context_sac import ContextSACLoss
+from ..objectives import ContextSACLoss
 
 DEFAULT_OBS_KEYS = ("velocity_features", "spoon", "balls", "task")
 
@@ -45,7 +47,8 @@ class MetaSACConfig:
         actor_cells, critic_cells, encoder_cells: hidden widths (Table 5).
         kl_weight: beta of equation (7).
         gamma, tau: discount and soft target update rate.
-        lr, encoder_lr: Adam learning rates (actor/critics, encoder).
+        lr, encoder_lr: Adam learning rates (actor/critics, encoder; used by
+            :func:`~torchrl_fluid.training.updates.make_optimizer`).
         alpha_init: initial entropy temperature (learned).
         bc_weight: weight of the Q-filtered behaviour cloning of demonstrated
             transitions (:class:`ContextSACLoss`); 0 (the paper) turns it off.
@@ -112,20 +115,19 @@ def _keyify(k):
 
 
 class MetaSACAgent(nn.Module):
-    """The networks, the loss, the target updater and the optimiser of one agent.
+    """The networks and the loss of one agent (what a checkpoint's ``"agent"`` holds).
 
     Attributes:
         actor: ProbabilisticActor pi(a | obs, z) (TanhNormal within the action bounds).
         qvalue, value: the critic's networks (SACLoss copies Q into 2 nets).
         context_encoder: the parameter encoder, or None for plain SAC.
-        loss_module: :class:`ContextSACLoss`.
-        target_updater: :class:`SoftUpdate` (call ``.step()`` after each optimiser step).
-        optimizer: Adam over the loss's parameters (encoder at ``encoder_lr``).
-        num_updates: a 0-d buffer counting :meth:`update` calls (saved with the agent, so a
-            resumed run keeps its place in ``config.actor_delay``).
+        loss_module: :class:`~torchrl_fluid.objectives.ContextSACLoss`.
+        num_updates: a 0-d buffer counting the gradient steps the agent has had
+            (:class:`~torchrl_fluid.training.updates.MetaSACUpdater` counts them; saved with the
+            agent, so a resumed run keeps its place in ``config.actor_delay``).
     """
 
-    def __init__(self, config, actor, qvalue, value, context_encoder, loss_module, target_updater, optimizer):
+    def __init__(self, config, actor, qvalue, value, context_encoder, loss_module):
         super().__init__()
         self.config = config
         self.actor = actor
@@ -133,8 +135,6 @@ class MetaSACAgent(nn.Module):
         self.value = value
         self.context_encoder = context_encoder
         self.loss_module = loss_module
-        self.target_updater = target_updater
-        self.optimizer = optimizer
         self.register_buffer("num_updates", torch.zeros((), dtype=torch.int64))
 
     @property
@@ -159,29 +159,6 @@ class MetaSACAgent(nn.Module):
         if "num_updates" not in state_dict:
             state_dict = {**state_dict, "num_updates": torch.zeros((), dtype=torch.int64)}
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
-
-    ACTOR_TERMS = ("loss_actor", "loss_alpha", "loss_bc")
-
-    @property
-    def actor_frozen(self) -> bool:
-        """Whether the next update still belongs to the critic warm-up (``config.actor_delay``)."""
-        return int(self.num_updates) < self.config.actor_delay
-
-    def update(self, batch) -> dict:
-        """One gradient step on every loss term and a soft target update; returns the scalars.
-
-        During the critic warm-up (the first ``config.actor_delay`` updates) the actor's terms
-        (actor, alpha, cloning) are left out of the step: the actor and alpha keep their values.
-        """
-        losses = self.loss_module(batch)
-        skip = self.ACTOR_TERMS if self.actor_frozen else ()
-        total = ContextSACLoss.total(losses, skip=skip)
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        self.optimizer.step()
-        self.target_updater.step()
-        self.num_updates += 1
-        return {k: float(v.detach()) for k, v in losses.items()}
 
 
 def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, action_spec) -> MetaSACAgent:
@@ -247,11 +224,6 @@ def make_meta_sac(config: MetaSACConfig | Mapping | None, observation_spec, acti
                   target_entropy=-float(act_dim))
     sac.set_keys(action=cfg.action_key)
     sac.make_value_estimator(gamma=cfg.gamma)
-    loss = ContextSACLoss(sac, encoder, cfg.kl_weight, cfg.z_key, bc_weight=cfg.bc_weight,
-                          bc_filter=cfg.bc_filter)
-    updater = SoftUpdate(sac, tau=cfg.tau)
-    groups = [{"params": list(sac.parameters()), "lr": cfg.lr}]
-    if encoder is not None:
-        groups.append({"params": list(encoder.parameters()), "lr": cfg.encoder_lr})
-    optimizer = torch.optim.Adam(groups)
-    return MetaSACAgent(cfg, actor, qvalue, value, encoder, loss, updater, optimizer)
+    loss = ContextSACLoss(sac, encoder, cfg.kl_weight, bc_weight=cfg.bc_weight, bc_filter=cfg.bc_filter)
+    loss.set_keys(z=cfg.z_key)
+    return MetaSACAgent(cfg, actor, qvalue, value, encoder, loss)

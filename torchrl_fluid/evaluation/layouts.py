@@ -5,7 +5,7 @@ needs the two good balls in the bowl together. The bowl holds two balls
 side by side only when they fit between its walls, and it can slide under a
 ball only when the ball floats (one resting on the floor has no gap under
 it). These statistics read the reset tensordicts of the evaluation protocol
-(:func:`~torchrl_fluid.envs.evaluation.protocol_resets`), so they describe
+(:func:`~torchrl_fluid.evaluation.protocol_resets`), so they describe
 exactly the episodes a Table 7 evaluation runs, without simulating a step.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from .evaluation import protocol_resets
+from .protocol import protocol_resets
 
 
 def start_layouts(td: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -56,7 +56,7 @@ def protocol_start_layouts(env, num_simulators: int = 20, trials: int = 3, seed:
     """:func:`start_layouts` of every protocol episode, as (num_simulators, trials) tensors
     (the layout of :attr:`EvaluationResult.values`).
 
-    The layouts and tasks are those :func:`~torchrl_fluid.envs.evaluate` meets with the same env
+    The layouts and tasks are those :func:`~torchrl_fluid.evaluation.evaluate` meets with the same env
     settings, batch size and seed (each reset draws them for the whole batch).
     """
     rows = []
@@ -89,7 +89,7 @@ def successes_by_layout(result, layouts: dict[str, torch.Tensor]) -> dict:
     """Where a Table 7 result's successes came from: counts of episodes and successes whose good pair
     fitted the bowl at the start, floated but started apart, or had a ball on the floor.
 
-    ``result`` is an :class:`~torchrl_fluid.envs.EvaluationResult` of the same protocol as
+    ``result`` is an :class:`~torchrl_fluid.evaluation.EvaluationResult` of the same protocol as
     ``layouts`` (:func:`protocol_start_layouts`: same env distribution, simulators, trials, seed).
     """
     values = result.values
