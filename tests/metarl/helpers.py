@@ -6,6 +6,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_fluid.data import TrajectoryReplayBuffer
 from torchrl_fluid.modules import AdaptivePolicy
+from torchrl_fluid.training import MetaSACUpdater
 
 
 def collect(env, policy, horizon):
@@ -19,10 +20,11 @@ def collect(env, policy, horizon):
 def train(env, agent, buffer: TrajectoryReplayBuffer, iterations: int, updates_per_iteration: int,
           num_trajectories: int, steps_per_trajectory: int, horizon: int, warmup_iterations: int = 1):
     policy = agent.policy(online=True, sample_z=True)
+    updater = MetaSACUpdater(agent)
     for it in range(iterations):
         buffer.extend(collect(env, policy, horizon).exclude(*agent.transient_keys))
         if it < warmup_iterations:
             continue
         for _ in range(updates_per_iteration):
-            agent.update(buffer.sample(num_trajectories, steps_per_trajectory))
+            updater.update(buffer.sample(num_trajectories, steps_per_trajectory))
     return agent
