@@ -5,8 +5,8 @@
 
 (hydra's override grammar needs the inner quotes around a title with spaces or parentheses.)
 
-Reads each run folder's ``results.json`` (a training recipe's final protocol,
-or ``recipes/evaluate.py``'s) and CSV log; writes ``compare.md`` (the table
+Reads each run folder's ``results.json`` (``recipes/scoop.py``'s final protocol
+or ``recipes/evaluate.py``'s, one schema: :mod:`torchrl_fluid.training.results`) and CSV log; writes ``compare.md`` (the table
 with each run's frames and training hours, then each method paired with
 ``paired_against``'s run on the same simulators) and a PNG with one line per run.
 """
@@ -17,19 +17,19 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from torchrl_fluid.envs import paired_table, without_episodes
 from torchrl_fluid.training.compare import comparison_rows, paired_rows, results_markdown
+from torchrl_fluid.training.config import CompareConfig, parse
 from torchrl_fluid.training.plots import plot_runs
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="compare")
-def main(cfg: DictConfig) -> None:
+def main(hydra_cfg: DictConfig) -> None:
+    cfg = parse(CompareConfig, hydra_cfg)  # every value checked before anything is read
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    runs = OmegaConf.to_container(cfg.runs, resolve=True) if cfg.runs else {}
-    if not isinstance(runs, dict) or not runs:
-        raise ValueError("give the runs to compare as runs={label: run folder, ...}")
+    runs = cfg.runs
     rows = comparison_rows(runs)
     table = results_markdown(rows)
     pairs = paired_rows(rows, against=cfg.paired_against) if cfg.paired_against else []

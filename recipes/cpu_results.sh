@@ -37,7 +37,8 @@ for run in $RUNS; do
   else
     args+=(experiment="$variant" evaluation.scripted=false)
   fi
-  nohup $PY "recipes/$bench.py" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
+  # one training script; the benchmark is its config (configs/scoop.yaml, configs/targeted_scoop.yaml)
+  nohup $PY recipes/scoop.py --config-name "$bench" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
   pids+=($!)
   echo "started $bench/$variant (pid $!)"
 done

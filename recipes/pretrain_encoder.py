@@ -22,10 +22,12 @@ from omegaconf import DictConfig
 
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import pretrain_encoder
+from torchrl_fluid.training.config import PretrainEncoderConfig, parse
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="pretrain_encoder")
-def main(cfg: DictConfig) -> None:
+def main(hydra_cfg: DictConfig) -> None:
+    cfg = parse(PretrainEncoderConfig, hydra_cfg)  # every value checked before anything is built
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
     torch.manual_seed(cfg.seed)

@@ -23,24 +23,26 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_fluid.envs import record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import load_trained
+from torchrl_fluid.training.config import RenderConfig, parse
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="render")
-def main(cfg: DictConfig) -> None:
+def main(hydra_cfg: DictConfig) -> None:
+    cfg = parse(RenderConfig, hydra_cfg)  # every value checked before anything is built
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
-    torch.manual_seed(int(cfg.seed))
-    env, agent, train_cfg = load_trained(cfg.checkpoint, 1, seed=int(cfg.seed),
-                                         distribution={"resolutions": [int(cfg.resolution)], "solvers": [str(cfg.solver)]})
+    torch.manual_seed(cfg.seed)
+    env, agent, train_cfg = load_trained(cfg.checkpoint, 1, seed=cfg.seed,
+                                         distribution={"resolutions": [cfg.resolution], "solvers": [cfg.solver]})
     # one unseen simulator, replayed for every episode below
     params, variant = env.distribution.sample(1, env.num_balls, env.num_balls,
-                                              generator=torch.Generator().manual_seed(int(cfg.seed)))
+                                              generator=torch.Generator().manual_seed(cfg.seed))
     policy = agent.policy(online=True, reset_on_init=False)  # the context spans episodes on this simulator
     policy.reset_context()
     returns = []
     with torch.no_grad():
         with set_exploration_type(ExplorationType.RANDOM):
-            for _ in range(int(cfg.adaptation_trajectories)):
+            for _ in range(cfg.adaptation_trajectories):
                 env.set_next_simulators(params, variant)
                 policy.start_trajectory()
                 roll = env.rollout(env.max_steps, policy, break_when_any_done=True)
@@ -52,9 +54,9 @@ def main(cfg: DictConfig) -> None:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             out = Path(cfg.out)
             video, rollout = record_episode(env, policy, out if out.is_absolute() else run_dir / out,
-                                            size=int(cfg.size), fps=int(cfg.fps))
+                                            size=cfg.size, fps=cfg.fps)
     final = rollout[-1]["next"]
-    summary = {"video": str(video), "resolution": int(cfg.resolution), "solver": str(cfg.solver),
+    summary = {"video": str(video), "resolution": cfg.resolution, "solver": cfg.solver,
                "adaptation_returns": returns, "return": float(rollout["next", "reward"].sum()),
                env.metric_name: float(env.episode_metric(final)[0]), "steps": int(rollout.shape[0])}
     (run_dir / "render.json").write_text(json.dumps(summary, indent=2))

@@ -1,18 +1,22 @@
-"""Train the paper's controller on solid scooping (section 5.1) and evaluate it as Table 6 does.
+"""Train the paper's controller on solid scooping (5.1, Table 6) or targeted scooping (5.2, Table 7), then evaluate it.
 
     python recipes/scoop.py                                  # the CPU default (configs/scoop.yaml)
     python recipes/scoop.py experiment=sac_random            # a Table 6 baseline
     python recipes/scoop.py logger.mode=online taichi.arch=cuda train.env_batch_size=32
     python recipes/scoop.py hydra.run.dir=runs/scoop/my_run  # run again: resumes from its checkpoint
+    python recipes/scoop.py --config-name targeted_scoop     # targeted scooping: task representation + HER
+    python recipes/scoop.py --config-name targeted_scoop experiment=no_her   # Figure 9 ablations
 
-Reads top to bottom: runtime and seeds, logger, velocity encoder, env, agent,
+Reads top to bottom: the config checked whole (every value, before anything is
+built), runtime and seeds, logger, velocity encoder, env, agent,
 replay buffer, collector, (resume), a check of the untrained controller, the
 loop (collect whole episodes, extend the buffer, update, log, check on
 validation simulators (keeping the best), checkpoint), then
 the final evaluation protocol on unseen test simulators
 beside the scripted baseline, a video and the training curves. Everything it
 composes lives in :mod:`torchrl_fluid`; copy this file to change the loop.
-``recipes/targeted_scoop.py`` runs the same loop on targeted scooping.
+``configs/targeted_scoop.yaml`` changes only the env (TargetedScoop2D, success
+as the metric) and the buffer (trajectory HER).
 """
 from __future__ import annotations
 
@@ -25,17 +29,18 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tqdm import tqdm
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_fluid.envs import (can_pair, comparison_table, evaluate, paired_difference, paired_table, record_episode,
-                                without_episodes)
+from torchrl_fluid.envs import comparison_table, evaluate, record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_config, load_checkpoint, make_agent,
                                     make_behaviour_policy, make_buffer, make_collector, make_env,
                                     make_scripted_policy, plot_curves, resolve_encoder, rng_state, save_checkpoint,
                                     set_rng_state)
+from torchrl_fluid.training.config import ScoopConfig, as_plain, parse
+from torchrl_fluid.training.results import TrainingRun, printable, write_results
 
 CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor",
           "train/alpha", "eval/metric"]
@@ -46,20 +51,20 @@ def iteration_seed(seed: int, iteration: int) -> int:
     return int(seed) * 1_000_003 + int(iteration)
 
 
-def eval_env_config(cfg: DictConfig) -> dict:
+def eval_env_config(cfg: ScoopConfig) -> dict:
     """The env config the evaluation draws its unseen simulators from (sac_fixed: the env's ranges, unfixed)."""
-    return evaluation_env_config(cfg.env, cfg.evaluation.get("ranges", "train"))
+    return evaluation_env_config(cfg.env, cfg.evaluation.ranges)
 
 
-def train(cfg: DictConfig) -> dict:
+def train(hydra_cfg: DictConfig) -> dict:
+    # ---- the whole config, checked before anything is built (a ValueError lists every bad value)
+    cfg = parse(ScoopConfig, hydra_cfg)
+    plain_cfg = as_plain(cfg)  # for the checkpoints and the logger
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    check_seed = int(cfg.train.get("eval_seed", 2024))  # the checks' validation simulators
-    if check_seed == int(cfg.evaluation.seed):
-        raise ValueError(f"train.eval_seed ({check_seed}) must differ from evaluation.seed: the checks would "
-                         f"select the controller on the final protocol's own simulators")
+    check_seed = cfg.train.eval_seed  # the checks' validation simulators (never evaluation.seed's)
     # ---- runtime and seeds
     if cfg.torch_threads:
-        torch.set_num_threads(int(cfg.torch_threads))
+        torch.set_num_threads(cfg.torch_threads)
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
@@ -69,19 +74,18 @@ def train(cfg: DictConfig) -> dict:
 
     # ---- logger (wandb offline by default, CSV always)
     logger = RunLogger(run_dir, f"{cfg.exp_name}-{cfg.variant}", cfg.logger.backend, cfg.logger.mode,
-                       cfg.logger.project, run_id=ckpt["logger_run_id"] if ckpt else None,
-                       config=OmegaConf.to_container(cfg, resolve=True))
+                       cfg.logger.project, run_id=ckpt["logger_run_id"] if ckpt else None, config=plain_cfg)
 
     # ---- velocity encoder (pretrained into the run folder unless encoder.path is given), env, agent
     encoder_path = resolve_encoder(cfg.encoder, cfg.env, run_dir, cfg.seed)
-    task_repr = bool(cfg.algo.task_representation)
-    B = int(cfg.train.env_batch_size)
+    task_repr = cfg.algo.task_representation
+    B = cfg.train.env_batch_size
     env = make_env(cfg.env, B, cfg.seed, encoder_path, task_repr)
     agent = make_agent(cfg.algo, env)
     buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
     policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
     eval_policy = agent.policy(online=True)
-    eval_env = make_env(eval_env_config(cfg), int(cfg.evaluation.batch_size), cfg.seed, encoder_path, task_repr)
+    eval_env = make_env(eval_env_config(cfg), cfg.evaluation.batch_size, cfg.seed, encoder_path, task_repr)
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
     iteration, frames, best = 0, 0, None  # best: (check metric, iteration) of the kept controller
@@ -94,13 +98,13 @@ def train(cfg: DictConfig) -> dict:
         print(f"resumed {ckpt_path} at iteration {iteration} ({frames} frames)")
 
     # ---- collector: one whole episode per scene per batch
-    workers = 1 if cfg.collector.kind == "single" else int(cfg.collector.num_workers)
+    workers = 1 if cfg.collector.kind == "single" else cfg.collector.num_workers
     frames_per_batch = workers * B * env.max_steps  # one whole episode per scene of every worker
-    total_frames = int(cfg.train.total_frames)
+    total_frames = cfg.train.total_frames
     remaining = max(total_frames - frames, frames_per_batch)
-    prefill_frames = int(cfg.train.prefill.iterations) * frames_per_batch  # demonstrations or random actions
+    prefill_frames = cfg.train.prefill.iterations * frames_per_batch  # demonstrations or random actions
     behaviour, random_frames = make_behaviour_policy(cfg.train.prefill, env, policy, max(prefill_frames - frames, 0),
-                                                     bc_weight=float(cfg.algo.agent.get("bc_weight", 0.0)))
+                                                     bc_weight=cfg.algo.agent.bc_weight or 0.0)
     collector = make_collector(cfg.collector, env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr), behaviour,
                                frames_per_batch, remaining, env=env, init_random_frames=random_frames)
     if ckpt:
@@ -108,33 +112,33 @@ def train(cfg: DictConfig) -> dict:
     collector.set_seed(iteration_seed(cfg.seed, iteration))
 
 
-    def run_protocol(num_simulators, trials, label, pol, env_=eval_env, seed=int(cfg.evaluation.seed)):
+    def run_protocol(num_simulators, trials, label, pol, env_=eval_env, seed=cfg.evaluation.seed):
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             return evaluate(env_, pol, num_simulators=num_simulators, trials=trials, seed=seed, label=label)
 
     # the checks draw validation simulators (train.eval_seed), never the final protocol's, so keeping the
     # best-checked controller (train.keep_best) selects a model without looking at the test simulators
-    keep_best = bool(cfg.train.get("keep_best", False))
+    keep_best = cfg.train.keep_best
     best_path = run_dir / "best.pt"
 
     def check(iteration, frames, best):
         """A short evaluation on the validation simulators; returns its mean and the (possibly new) best."""
-        res = run_protocol(int(cfg.train.eval_simulators), 1, cfg.variant, eval_policy, seed=check_seed)
+        res = run_protocol(cfg.train.eval_simulators, 1, cfg.variant, eval_policy, seed=check_seed)
         if keep_best and (best is None or res.mean > best[0]):  # ties keep the earlier controller
             best = (float(res.mean), iteration)
             save_checkpoint({"agent": agent.state_dict(), "iteration": iteration, "frames": frames,
-                             "metric": res.mean, "config": OmegaConf.to_container(cfg, resolve=True),
+                             "metric": res.mean, "config": plain_cfg,
                              "encoder_path": str(encoder_path)}, best_path)  # load_trained reads it
         return res.mean, best
 
     # where checks are on (train.eval_every), the untrained controller is checked too (train.check_start): with
     # env.residual and algo.agent.zero_mean_init it is the base controller, which a kept controller must beat
-    if cfg.train.eval_every and cfg.train.get("check_start", False) and iteration == 0:
+    if cfg.train.eval_every and cfg.train.check_start and iteration == 0:
         start_metric, best = check(0, 0, best)
         logger.log_scalars({"eval/metric": start_metric}, step=0)
 
     # ---- the loop
-    start, deadline = time.time(), time.time() + 3600.0 * float(cfg.train.max_wall_hours)
+    start, deadline = time.time(), time.time() + 3600.0 * cfg.train.max_wall_hours
     bar = tqdm(total=total_frames, initial=frames, unit="frames", dynamic_ncols=True, desc=f"{cfg.exp_name}/{cfg.variant}")
     t_collect = time.time()
     for batch in (collector if frames < total_frames else ()):  # a finished run only re-evaluates
@@ -143,8 +147,8 @@ def train(cfg: DictConfig) -> dict:
         batch = batch.reshape(-1, batch.shape[-1])  # (workers x scenes, steps): one trajectory per row
         stats = buffer.extend(batch)
         losses = []
-        for _ in range(int(cfg.train.updates_per_iteration)):
-            sample = buffer.sample(int(cfg.train.num_trajectories), int(cfg.train.steps_per_trajectory))
+        for _ in range(cfg.train.updates_per_iteration):
+            sample = buffer.sample(cfg.train.num_trajectories, cfg.train.steps_per_trajectory)
             losses.append(agent.update(sample))
         update_s = time.time() - t0
         iteration += 1
@@ -167,7 +171,7 @@ def train(cfg: DictConfig) -> dict:
         for key in losses[0] if losses else ():
             metrics[f"train/{key}"] = float(np.mean([m[key] for m in losses]))
         metrics["train/alpha"] = float(agent.loss_module.sac_loss.log_alpha.detach().exp())
-        if cfg.train.eval_every and iteration % int(cfg.train.eval_every) == 0:
+        if cfg.train.eval_every and iteration % cfg.train.eval_every == 0:
             metrics["eval/metric"], best = check(iteration, frames, best)
         logger.log_scalars(metrics, step=frames)
         bar.update(batch.numel())
@@ -176,11 +180,11 @@ def train(cfg: DictConfig) -> dict:
                         collect=f"{collect_s:.0f}s", update=f"{update_s:.0f}s")
         collector.set_seed(iteration_seed(cfg.seed, iteration))
         done = frames >= total_frames or time.time() > deadline
-        if done or iteration % int(cfg.train.checkpoint_every) == 0:
+        if done or iteration % cfg.train.checkpoint_every == 0:
             save_checkpoint({
                 "iteration": iteration, "frames": frames, "agent": agent.state_dict(),
                 "optimizer": agent.optimizer.state_dict(), "buffer": buffer.state_dict(), "rng": rng_state(),
-                "logger_run_id": logger.run_id, "config": OmegaConf.to_container(cfg, resolve=True),
+                "logger_run_id": logger.run_id, "config": plain_cfg,
                 "encoder_path": str(encoder_path), "best": best,
             }, ckpt_path)
         if done:
@@ -197,57 +201,48 @@ def train(cfg: DictConfig) -> dict:
         agent.load_state_dict(kept["agent"])
         selected = int(kept["iteration"])
         print(f"evaluating the controller of iteration {selected} (check {kept['metric']:.3f} on "
-              f"{int(cfg.train.eval_simulators)} validation simulators), not the last ({iteration})")
+              f"{cfg.train.eval_simulators} validation simulators), not the last ({iteration})")
 
     # ---- final evaluation: the protocol for the agent and the scripted baseline, transfer settings
     ev = cfg.evaluation
-    results = [run_protocol(int(ev.num_simulators), int(ev.trials), cfg.variant, eval_policy)]
+    results = [run_protocol(ev.num_simulators, ev.trials, cfg.variant, eval_policy)]
     # the scripted baseline acts in absolute actions, so on an env without env.residual
     baseline_env = eval_env
-    if ev.get("scripted", True) and cfg.env.get("residual"):
-        baseline_env = make_env({**eval_env_config(cfg), "residual": None}, int(ev.batch_size), cfg.seed,
+    if ev.scripted and cfg.env.residual:
+        baseline_env = make_env({**eval_env_config(cfg), "residual": None}, ev.batch_size, cfg.seed,
                                 encoder_path, task_repr)
-    if ev.get("scripted", True):  # a sweep evaluates the scripted baseline in one of its runs only
-        results.append(run_protocol(int(ev.num_simulators), int(ev.trials), "scripted",
-                                    make_scripted_policy(baseline_env), baseline_env))
+    if ev.scripted:  # a sweep evaluates the scripted baseline in one of its runs only
+        results.append(run_protocol(ev.num_simulators, ev.trials, "scripted", make_scripted_policy(baseline_env),
+                                    baseline_env))
     for setting in ev.transfer:
         env_cfg = eval_env_config(cfg)
-        env_cfg["distribution"].update(OmegaConf.to_container(setting, resolve=True))
-        tenv = make_env(env_cfg, int(ev.batch_size), cfg.seed, encoder_path, task_repr)
-        tag = ",".join(f"{k}={v}" for k, v in OmegaConf.to_container(setting).items())
-        results.append(run_protocol(int(ev.num_simulators), int(ev.trials), f"{cfg.variant} [{tag}]", eval_policy, tenv))
-    table = comparison_table(results)
-    # the trained controller against the scripted one on the same simulators, simulator by simulator
-    scripted = [r for r in results if r.label == "scripted" and can_pair(results[0], r)]
-    pairs = [paired_difference(results[0], scripted[0])] if scripted else []
-    text = [table, ""] + ([paired_table(pairs), ""] if pairs else [])
-    for r in results:
-        text += [f"### {r.label}", "", r.table(), ""]
-    (run_dir / "results.md").write_text("\n".join(text))
-    summary = {"run_dir": str(run_dir), "iterations": iteration, "selected_iteration": selected,
-               "best_check": best[0] if best else None, "frames": frames,
-               "train_hours": round(train_hours, 3), "results": [r.summary() for r in results], "paired": pairs}
-    (run_dir / "results.json").write_text(json.dumps(summary, indent=2))
+        env_cfg["distribution"].update(setting)
+        tenv = make_env(env_cfg, ev.batch_size, cfg.seed, encoder_path, task_repr)
+        tag = ",".join(f"{k}={v}" for k, v in setting.items())
+        results.append(run_protocol(ev.num_simulators, ev.trials, f"{cfg.variant} [{tag}]", eval_policy, tenv))
+    # results.md and results.json; the trained controller is paired with the scripted one on the same simulators
+    run = TrainingRun(iterations=iteration, frames=frames, train_hours=round(train_hours, 3),
+                      selected_iteration=selected, best_check=best[0] if best else None)
+    summary = write_results(run_dir, results, training=run)
     logger.log_scalars({f"final/{r.label}": r.mean for r in results}, step=frames)
 
     # ---- video and curves
     if cfg.video.enabled:
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             video, _ = record_episode(eval_env, eval_policy, run_dir / "videos" / f"{cfg.variant}.mp4",
-                                      size=int(cfg.video.size), fps=int(cfg.video.fps))
+                                      size=cfg.video.size, fps=cfg.video.fps)
         logger.log_video_file("eval/video", video, step=frames)
         summary["video"] = str(video)
-    if cfg.video.enabled and ev.get("scripted", True):
+    if cfg.video.enabled and ev.scripted:
         scripted_video, _ = record_episode(baseline_env, make_scripted_policy(baseline_env),
-                                           run_dir / "videos" / "scripted.mp4", size=int(cfg.video.size),
-                                           fps=int(cfg.video.fps))
+                                           run_dir / "videos" / "scripted.mp4", size=cfg.video.size,
+                                           fps=cfg.video.fps)
         summary["scripted_video"] = str(scripted_video)
     png = plot_curves(logger, CURVES, run_dir / "curves.png", title=f"{cfg.exp_name} / {cfg.variant}")
     summary["curves"] = str(png) if png else None
     logger.finish()
-    print(table)
-    brief = [without_episodes(r) for r in summary["results"]]
-    print(json.dumps({**summary, "results": brief}))
+    print(comparison_table(results))
+    print(json.dumps(printable(summary)))
     return summary
 
 

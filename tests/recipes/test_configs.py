@@ -1,4 +1,5 @@
-"""Every combination of the config groups composes (hydra's compose API), and the presets mean what they say."""
+"""Every combination of the config groups composes (hydra's compose API) into a valid config, and the presets
+mean what they say."""
 from __future__ import annotations
 
 import itertools
@@ -11,6 +12,7 @@ from omegaconf import OmegaConf
 
 from torchrl_fluid.envs import SimulatorDistribution
 from torchrl_fluid.training import evaluation_env_config
+from torchrl_fluid.training.config import ScoopConfig, parse
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 GROUPS = ("env", "algo", "buffer", "collector", "logger", "encoder")
@@ -46,6 +48,7 @@ def test_every_combination_composes(config_name):
     for overrides in runs:
         cfg = compose(config_name=config_name, overrides=overrides)
         resolved = OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
+        parse(ScoopConfig, cfg)  # every value is valid (a ConfigError lists any that is not)
         assert resolved["env"]["name"] in ("Scoop2D", "TargetedScoop2D")
         assert resolved["train"]["total_frames"] > 0
         for o in overrides:

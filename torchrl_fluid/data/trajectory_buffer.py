@@ -24,6 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from ..transforms.task_reorder import DEFAULT_BALL_KEYS, reorder_by_task
+from .compact import pack_trajectories, unpack_trajectories
 
 RewardFn = Callable[[TensorDictBase, torch.Tensor], torch.Tensor]
 MASK_KEY = ("collector", "mask")
@@ -249,20 +250,42 @@ class TrajectoryReplayBuffer:
 
     # ------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict:
-        """Everything a resumed run needs: the stored trajectories, write cursor, ids, counters, HER's RNG."""
+        """Everything a resumed run needs, and only what is filled: the stored trajectories (packed, see
+        :mod:`torchrl_fluid.data.compact`), the write cursor, ids, counters and HER's RNG.
+
+        The preallocated capacity beyond the stored trajectories is not saved, nor what a trajectory repeats
+        (next-step observations, per-episode parameters); :meth:`load_state_dict` restores it bit for bit.
+        """
         her_gen = self.her.generator if self.her is not None else None
+        n = len(self.rb)
         return {
-            "rb": self.rb.state_dict(), "schema": self._schema, "next_id": self._next_id,
+            "trajectories": pack_trajectories(self.rb.storage[:n]) if n else None,
+            "writer": self.rb.writer.state_dict(), "sampler": self.rb.sampler.state_dict(),
+            "schema": self._schema, "next_id": self._next_id,
             "num_inserted": self.num_inserted, "num_relabeled": self.num_relabeled,
             "her_generator": her_gen.get_state() if her_gen is not None else None,
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict` into a buffer built with the same arguments."""
-        saved = int(state["rb"].get("_storage", {}).get("_len", 0))
-        if saved > self.capacity:
-            raise ValueError(f"the saved buffer holds {saved} trajectories; this buffer's capacity is {self.capacity}")
-        self.rb.load_state_dict(state["rb"])
+        """Restore :meth:`state_dict` into a buffer built with the same arguments.
+
+        Also reads the earlier form, TorchRL's whole-storage ``rb`` state.
+        """
+        if "rb" in state:
+            saved = int(state["rb"].get("_storage", {}).get("_len", 0))
+            if saved > self.capacity:
+                raise ValueError(f"the saved buffer holds {saved} trajectories; this buffer's capacity is {self.capacity}")
+            self.rb.load_state_dict(state["rb"])
+        else:
+            self.rb.empty()
+            if state["trajectories"] is not None:
+                trajectories = unpack_trajectories(state["trajectories"])
+                if trajectories.shape[0] > self.capacity or trajectories.shape[1] != self.max_length:
+                    raise ValueError(f"the saved buffer holds {tuple(trajectories.shape)} (trajectories, steps); this "
+                                     f"buffer takes {self.capacity} trajectories of {self.max_length} steps")
+                self.rb.storage.set(torch.arange(trajectories.shape[0]), trajectories)  # at their own slots
+            self.rb.writer.load_state_dict(state["writer"])
+            self.rb.sampler.load_state_dict(state["sampler"])
         self._schema = state["schema"]
         self._next_id = int(state["next_id"])
         self.num_inserted = int(state["num_inserted"])

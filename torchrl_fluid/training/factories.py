@@ -2,12 +2,12 @@
 
 Each takes a plain mapping (a hydra config section turned into a container)
 so the recipes stay short and a user can call the same factories from their
-own script. Configs are validated here: an unknown name or a bad value
-raises a ValueError that says what is valid.
+own script. Each factory parses its section with the typed configs of
+:mod:`torchrl_fluid.training.config`, so an unknown key or a bad value
+raises a ValueError that names the key, says what is valid and what it got.
 """
 from __future__ import annotations
 
-import copy
 import functools
 import logging
 from collections.abc import Mapping
@@ -18,7 +18,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
 from ..envs import ScriptedScoopPolicy, make_env as make_benchmark_env
-from ..envs.scripted import CHOICE_MODES, TARGET_CHOICE_KEY
+from ..envs.scripted import TARGET_CHOICE_KEY
 from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import env_velocity_fields, pretrain_autoencoder
@@ -26,58 +26,28 @@ from ..objectives import make_meta_sac
 from ..objectives.agent import DEFAULT_OBS_KEYS
 from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
 from ..transforms.task_reorder import DEFAULT_BALL_KEYS
+from .config import (EVALUATION_RANGES, BufferConfig, CollectorConfig, EncoderConfig, EnvConfig, PrefillConfig,
+                     ResidualConfig, as_plain, demonstration_problem, parse, to_plain)
 
 log = logging.getLogger("torchrl_fluid.training")
 
 #: Per-ball entries the task representation permutes (the drawn per-ball
 #: parameters too, so the metric's radius stays with its ball).
 REORDER_KEYS = (*DEFAULT_BALL_KEYS, ("sim_params", "ball_radius"), ("sim_params", "density_ratio"))
-COLLECTORS = ("single", "multi", "ray")
-PREFILL_POLICIES = ("random", "scripted")
-RESIDUAL_BASES = ("scripted",)
 BASE_ACTION_KEY = "base_action"  # the observation of env.residual.observe_base
 
 
 def _plain(cfg) -> dict:
-    """A hydra DictConfig (or any mapping) as plain python containers."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf ships with hydra
-        pass
-    return dict(cfg)
+    """A config section (hydra DictConfig, parsed config dataclass or mapping) as plain python containers."""
+    cfg = to_plain(cfg)
+    return as_plain(cfg) if not isinstance(cfg, Mapping) else dict(cfg)
 
 
-def _env_options(env_cfg: Mapping) -> tuple[str, dict]:
-    cfg = _plain(env_cfg)
-    cfg.pop("residual", None)  # a transform of make_env, not an option of the benchmark env
-    name = cfg.pop("name", None)
-    if name is None:
-        raise ValueError("the env config needs a 'name' (Scoop2D or TargetedScoop2D)")
-    dist = cfg.get("distribution")
-    if dist is not None:
-        dist = {k: v for k, v in dist.items() if v is not None}
-        for key in ("resolutions", "solvers"):
-            if key in dist:
-                dist[key] = tuple(dist[key])
-        if "ranges" in dist:
-            dist["ranges"] = {k: tuple(v) for k, v in dist["ranges"].items()}
-        cfg["distribution"] = dist
-    if "obs_grid" in cfg:
-        cfg["obs_grid"] = tuple(cfg["obs_grid"])
-    return name, cfg
-
-
-def make_base_env(env_cfg: Mapping, batch_size: int, seed: int | None = None, **overrides):
+def make_base_env(env_cfg: Mapping | EnvConfig, batch_size: int, seed: int | None = None, **overrides):
     """The benchmark env of an env config (``name`` plus :func:`torchrl_fluid.make_env` options)."""
-    name, options = _env_options(env_cfg)
-    options.update(overrides)
-    return make_benchmark_env(name, batch_size=batch_size, seed=seed, **options)
-
-
-EVALUATION_RANGES = ("train", "paper")
+    env = parse(EnvConfig, env_cfg, "env")
+    options = env.benchmark_options() | overrides
+    return make_benchmark_env(env.name, batch_size=batch_size, seed=seed, **options)
 
 
 def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
@@ -91,7 +61,7 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
     """
     if ranges not in EVALUATION_RANGES:
         raise ValueError(f"evaluation.ranges must be one of {EVALUATION_RANGES}; got {ranges!r}")
-    env_cfg = copy.deepcopy(_plain(env_cfg))  # a copy the caller may change without touching the training config
+    env_cfg = as_plain(parse(EnvConfig, env_cfg, "env"))  # new containers: the caller may change them freely
     if ranges == "paper":
         env_cfg["distribution"] = {**env_cfg.get("distribution", {}), "fixed": {}}
     return env_cfg
@@ -116,36 +86,25 @@ def make_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: 
     if task_representation:
         transforms.append(TaskReorder(REORDER_KEYS))
     transforms.append(InitTracker())
-    residual = residual_transform(_plain(env_cfg).get("residual"), base)
+    residual = residual_transform(parse(EnvConfig, env_cfg, "env").residual, base)
     if residual is not None:
         transforms.append(residual)
     return TransformedEnv(base, Compose(*transforms))
 
 
-def residual_transform(residual_cfg: Mapping | None, base_env) -> ResidualAction | None:
+def residual_transform(residual_cfg: Mapping | ResidualConfig | None, base_env) -> ResidualAction | None:
     """The :class:`ResidualAction` of ``env.residual`` for ``base_env`` (None when the config is off)."""
     if not residual_cfg:
         return None
-    cfg = dict(residual_cfg)
-    unknown = set(cfg) - {"base", "scale", "observe_base", "choose_target"}
-    if unknown:
-        raise ValueError(f"env.residual takes 'base', 'scale', 'observe_base' and 'choose_target'; got unknown keys "
-                         f"{sorted(unknown)}")
-    kind = cfg.get("base", "scripted")
-    if kind not in RESIDUAL_BASES:
-        raise ValueError(f"env.residual.base must be one of {RESIDUAL_BASES}; got {kind!r}")
-    if "scale" not in cfg:
-        raise ValueError("env.residual needs a 'scale' (> 0, a fraction of the action range's half-width)")
+    cfg = parse(ResidualConfig, residual_cfg, "env.residual")
     # observe_base: the base's action is an observation the agent reads (absent in configs older than it: off)
-    base_key = BASE_ACTION_KEY if bool(cfg.get("observe_base", False)) else None
+    base_key = BASE_ACTION_KEY if cfg.observe_base else None
     # choose_target: one more action component, which ball the scripted scoop goes for (absent: off);
     # true or "rank": a rank among the good balls; "position": a place in the pool (task-blind, HER-exact)
-    choose = cfg.get("choose_target", False)
-    if choose not in (True, False, None, *CHOICE_MODES):
-        raise ValueError(f"env.residual.choose_target must be true, false, or one of {CHOICE_MODES}; got {choose!r}")
+    choose = cfg.choose_target
     choice_key = TARGET_CHOICE_KEY if choose else None
     mode = choose if isinstance(choose, str) else "rank"
-    return ResidualAction(ScriptedScoopPolicy.from_env(base_env, choice_mode=mode), float(cfg["scale"]),
+    return ResidualAction(ScriptedScoopPolicy.from_env(base_env, choice_mode=mode), cfg.scale,
                           base_key=base_key, choice_key=choice_key)
 
 
@@ -176,13 +135,13 @@ def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Pat
     collection env), ``lr``, ``episode_steps``. The architecture is Table 3's
     for the env's observation grid.
     """
-    cfg = _plain(encoder_cfg)
-    env = make_base_env(env_cfg, int(cfg.get("env_batch_size", 8)), seed)
+    cfg = parse(EncoderConfig, encoder_cfg, "encoder")
+    env = make_base_env(env_cfg, cfg.env_batch_size, seed)
     gen = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))
-    fields = env_velocity_fields(env, int(cfg["num_fields"]), episode_steps=int(cfg.get("episode_steps", 50)))
-    model, history = pretrain_autoencoder(fields, VelocityAEConfig.table3(env.obs_grid), epochs=int(cfg["epochs"]),
-                                          lr=float(cfg.get("lr", 1e-3)), generator=gen)
+    fields = env_velocity_fields(env, cfg.num_fields, episode_steps=cfg.episode_steps)
+    model, history = pretrain_autoencoder(fields, VelocityAEConfig.table3(env.obs_grid), epochs=cfg.epochs,
+                                          lr=cfg.lr, generator=gen)
     history["num_fields"] = int(fields.shape[0])
     return save_autoencoder(model, out_path), history
 
@@ -193,14 +152,10 @@ def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path,
     A given path must exist and match the env's observation grid (a clear
     error otherwise); a pretrained one is reused when the run is resumed.
     """
-    cfg = _plain(encoder_cfg)
-    path = cfg.get("path")
-    _, env_options = _env_options(env_cfg)
-    if path:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"encoder.path={path} does not exist; run recipes/pretrain_encoder.py or set "
-                                    f"encoder.path=null to pretrain one into the run folder")
+    cfg = parse(EncoderConfig, encoder_cfg, "encoder")  # a given path must exist
+    env = parse(EnvConfig, env_cfg, "env")
+    if cfg.path:
+        path = Path(cfg.path)
     else:
         path = Path(run_dir) / "velocity_encoder.pt"
         if not path.is_file():
@@ -208,7 +163,7 @@ def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path,
             _, history = pretrain_encoder(env_cfg, cfg, path, seed)
             log.info("encoder: held-out MSE %.4g (zero-field %.4g)", history.get("val_loss", float("nan")),
                      history.get("val_zero_baseline", float("nan")))
-    grid = tuple(env_options.get("obs_grid", (128, 128)))
+    grid = tuple(env.obs_grid or (128, 128))
     model_grid = tuple(load_autoencoder(path).config.grid)
     if model_grid != grid:
         raise ValueError(f"the encoder at {path} maps a {model_grid} field but the env observes {grid}; "
@@ -229,14 +184,14 @@ def make_agent(algo_cfg: Mapping, env):
 
 def make_buffer(buffer_cfg: Mapping, env, agent, task_representation: bool = True, seed: int = 0) -> TrajectoryReplayBuffer:
     """The trajectory replay buffer, with trajectory HER when ``buffer.her``."""
-    cfg = _plain(buffer_cfg)
+    cfg = parse(BufferConfig, buffer_cfg, "buffer")
     her = None
-    if cfg.get("her", False):
+    if cfg.her:
         base = env.base_env if hasattr(env, "base_env") else env
-        her = TrajectoryHER(base.reward_fn, num_relabels=int(cfg.get("num_relabels", 4)),
+        her = TrajectoryHER(base.reward_fn, num_relabels=cfg.num_relabels,
                             ball_keys=REORDER_KEYS if task_representation else None,
                             generator=torch.Generator().manual_seed(int(seed)))
-    return TrajectoryReplayBuffer(int(cfg["capacity"]), env.max_steps, agent.config.context_length, her=her,
+    return TrajectoryReplayBuffer(cfg.capacity, env.max_steps, agent.config.context_length, her=her,
                                   exclude_keys=agent.transient_keys)
 
 
@@ -260,27 +215,22 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     from torchrl.collectors import Collector, MultiSyncCollector
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
-    cfg = _plain(collector_cfg)
-    kind = cfg.get("kind", "single")
+    cfg = parse(CollectorConfig, collector_cfg, "collector")
+    kind = cfg.kind
     common = dict(frames_per_batch=int(frames_per_batch), total_frames=int(total_frames), reset_at_each_iter=True,
                   auto_register_policy_transforms=False) | kwargs
     if kind == "single":
         return Collector(env if env is not None else env_fn(), policy, **common)
-    workers = int(cfg.get("num_workers", 2))
-    if workers < 1:
-        raise ValueError(f"collector.num_workers must be >= 1; got {workers}")
+    workers = cfg.num_workers
     if kind == "multi":
         atomic = {"weight_sync_schemes": {"policy": SharedMemWeightSyncScheme(atomic=True)}}
         return MultiSyncCollector([env_fn] * workers, policy, **(atomic | common))
-    if kind == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError as exc:
-            raise ValueError("collector.kind=ray needs the 'ray' package (pip install 'ray[default]'); "
-                             "use collector=single or collector=multi on one machine") from exc
-        return Collector([env_fn] * workers, policy, backend="ray",
-                         backend_options=dict(cfg.get("ray_options", {})), **common)
-    raise ValueError(f"collector.kind must be one of {COLLECTORS}; got {kind!r}")
+    try:  # kind == "ray" (the config allows no other)
+        import ray  # noqa: F401
+    except ImportError as exc:
+        raise ValueError("collector.kind=ray needs the 'ray' package (pip install 'ray[default]'); "
+                         "use collector=single or collector=multi on one machine") from exc
+    return Collector([env_fn] * workers, policy, backend="ray", backend_options=dict(cfg.ray_options), **common)
 
 
 def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int, bc_weight: float = 0.0):
@@ -300,26 +250,17 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
     Returns:
         (policy for the collector, init_random_frames).
     """
-    cfg = _plain(prefill_cfg)
-    kind = cfg.get("policy", "random")
-    if kind not in PREFILL_POLICIES:
-        raise ValueError(f"train.prefill.policy must be one of {PREFILL_POLICIES}; got {kind!r}")
-    if int(cfg.get("iterations", 0)) < 0:
-        raise ValueError(f"train.prefill.iterations must be >= 0; got {cfg.get('iterations')}")
-    if kind == "random":
-        if bc_weight > 0:
-            raise ValueError(f"algo.agent.bc_weight={bc_weight} imitates demonstrations, and "
-                             "train.prefill.policy=random records none: use train.prefill.policy=scripted "
-                             "or algo.agent.bc_weight=0")
-        if int(cfg.get("demo_scenes", 0)):
-            raise ValueError("train.prefill.demo_scenes needs a demonstrator: use train.prefill.policy=scripted "
-                             "or train.prefill.demo_scenes=0")
+    cfg = parse(PrefillConfig, prefill_cfg, "train.prefill")
+    why = demonstration_problem(cfg, bc_weight)
+    if why:
+        raise ValueError(why)
+    if cfg.policy == "random":
         return policy, int(prefill_frames)
     # on a residual env the scripted controller is the zero action (the transform adds it)
     shown = ZeroAction(env.action_spec) if uses_residual(env) else make_scripted_policy(env)
-    demonstrator = noisy_policy(shown, env.action_spec, float(cfg.get("noise", 0.0)))
-    rows = int(cfg.get("demo_scenes", 0))
-    if not 0 <= rows <= env.batch_size[0]:
+    demonstrator = noisy_policy(shown, env.action_spec, cfg.noise)
+    rows = cfg.demo_scenes
+    if rows > env.batch_size[0]:
         raise ValueError(f"train.prefill.demo_scenes must be in [0, env_batch_size={env.batch_size[0]}]; got {rows}")
     return PrefillPolicy(policy, demonstrator, active=prefill_frames > 0, demo_rows=rows), 0
 

@@ -1,0 +1,248 @@
+"""The config sections the recipes share (``configs/<group>/*.yaml``), as typed, checked dataclasses.
+
+Each field's annotation and :func:`~.schema.option` bounds say what is valid;
+``checks`` adds what one field cannot say alone (a key that needs another).
+The factories in :mod:`torchrl_fluid.training.factories` parse their section
+with these too, so a script that calls them with a plain dict gets the same
+messages as a recipe.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from ...envs import ENVS, SimulatorDistribution
+from ...envs.scripted import CHOICE_MODES
+from ..logger import BACKENDS, WANDB_MODES
+from .schema import option, section
+
+COLLECTORS = ("single", "multi", "ray")
+PREFILL_POLICIES = ("random", "scripted")
+RESIDUAL_BASES = ("scripted",)
+EVALUATION_RANGES = ("train", "paper")
+#: Taichi's architectures (:func:`torchrl_fluid.sim.init_taichi`).
+TAICHI_ARCHS = ("cpu", "cuda", "gpu", "vulkan", "metal")
+#: the benchmark options only one of the benchmarks takes
+BENCHMARK_OPTIONS = {"Scoop2D": ("num_balls",), "TargetedScoop2D": ("num_bad", "num_good")}
+
+Key = str | tuple[str, ...]  # a tensordict key: "spoon" or ["next", "spoon"]
+
+
+def frozen(cls):
+    """The config dataclass form: frozen (a parsed config is not edited in place), keyword-only."""
+    return dataclass(frozen=True, kw_only=True)(cls)
+
+
+def distribution_problem(distribution: Mapping) -> str:
+    """'' when ``distribution`` is a valid :class:`SimulatorDistribution` config, else what is wrong."""
+    try:
+        SimulatorDistribution.from_config(distribution)
+    except (ValueError, TypeError) as exc:
+        return str(exc)
+    return ""
+
+
+@frozen
+class TaichiConfig:
+    """``taichi``: the runtime's architecture and CPU threads (null: all cores)."""
+
+    arch: str = option("cpu", choices=TAICHI_ARCHS)
+    num_threads: int | None = option(None, ge=1)
+
+
+@frozen
+class ResidualConfig:
+    """``env.residual``: the agent corrects the scripted controller (docs/training.md)."""
+
+    base: str = option("scripted", choices=RESIDUAL_BASES)
+    scale: float = option(gt=0)  # the correction's size, a fraction of the action range's half-width
+    observe_base: bool = False
+    choose_target: bool | str = option(False, choices=CHOICE_MODES)
+
+
+@frozen
+class EnvConfig:
+    """``env``: the benchmark and its options; a null option is the benchmark's default.
+
+    ``distribution`` is checked as :class:`~torchrl_fluid.envs.SimulatorDistribution` checks it.
+    """
+
+    name: str = option(choices=tuple(ENVS))
+    max_steps: int | None = option(None, ge=1)
+    obs_grid: tuple[int, int] | None = option(None, ge=4)
+    num_balls: int | None = option(None, ge=1, le=16)
+    num_bad: int | None = option(None, ge=0, le=14)
+    num_good: int | None = option(None, ge=1, le=4)
+    distribution: dict = option({})
+    residual: ResidualConfig | None = None
+    solver_kwargs: dict | None = None
+
+    def checks(self, at):
+        for name, keys in BENCHMARK_OPTIONS.items():
+            for key in keys:
+                if name != self.name and getattr(self, key) is not None:
+                    yield f"{at(key)} is an option of {name}, not of {self.name}; got {getattr(self, key)!r}"
+        why = distribution_problem(self.distribution)
+        if why:
+            yield f"{at('distribution')} is invalid: {why}"
+
+    def benchmark_options(self) -> dict:
+        """The options of :func:`torchrl_fluid.make_env` (given ones only; ``name`` and ``residual`` are not)."""
+        keys = ("max_steps", "obs_grid", "num_balls", "num_bad", "num_good", "solver_kwargs")
+        out = {k: getattr(self, k) for k in keys if getattr(self, k) is not None}
+        distribution = {k: v for k, v in self.distribution.items() if v is not None}  # null: the default
+        if distribution:
+            out["distribution"] = distribution
+        return out
+
+    def override_problem(self, overrides: Mapping) -> str:
+        """'' when this env's distribution with ``overrides`` (a transfer setting) is valid, else why not."""
+        return distribution_problem({**self.distribution, **dict(overrides)})
+
+
+@frozen
+class AgentConfig:
+    """``algo.agent``: the agent's hyper-parameters (``MetaSACConfig``); a null one is the agent's default."""
+
+    obs_keys: tuple[Key, ...] | None = option(None, nonempty=True)
+    context_keys: tuple[Key, ...] | None = None
+    latent_dim: int | None = option(None, ge=1)
+    context_length: int | None = option(None, ge=1)
+    actor_cells: tuple[int, ...] | None = option(None, ge=1, nonempty=True)
+    critic_cells: tuple[int, ...] | None = option(None, ge=1, nonempty=True)
+    encoder_cells: tuple[int, ...] | None = option(None, ge=1, nonempty=True)
+    kl_weight: float | None = option(None, ge=0)
+    gamma: float | None = option(None, gt=0, le=1)
+    tau: float | None = option(None, gt=0, le=1)
+    lr: float | None = option(None, gt=0)
+    encoder_lr: float | None = option(None, gt=0)
+    alpha_init: float | None = option(None, gt=0)
+    bc_weight: float | None = option(None, ge=0)
+    bc_filter: bool | None = None
+    zero_mean_init: bool | None = None
+    actor_delay: int | None = option(None, ge=0)
+    z_key: str | None = None
+    action_key: str | None = None
+
+
+@frozen
+class AlgoConfig:
+    """``algo``: SAC with (``use_context``) or without z, the task representation, the agent."""
+
+    name: str = "meta_sac"
+    use_context: bool = True
+    task_representation: bool = True
+    agent: AgentConfig = section(AgentConfig)
+
+
+@frozen
+class BufferConfig:
+    """``buffer``: whole-trajectory replay (``capacity`` trajectories) and trajectory HER."""
+
+    capacity: int = option(ge=1)
+    her: bool = False
+    num_relabels: int = option(4, ge=1)
+
+
+@frozen
+class CollectorConfig:
+    """``collector``: one process, TorchRL's MultiSyncCollector or a Ray cluster."""
+
+    kind: str = option("single", choices=COLLECTORS)
+    num_workers: int = option(2, ge=1)
+    ray_options: dict = option({})
+
+
+@frozen
+class LoggerConfig:
+    """``logger``: wandb (offline by default) beside the CSV log, or the CSV log alone."""
+
+    backend: str = option("wandb", choices=BACKENDS)
+    mode: str = option("offline", choices=WANDB_MODES)
+    project: str = "torchrl_fluid"
+
+
+@frozen
+class EncoderConfig:
+    """``encoder``: a pretrained velocity encoder (``path``), or how to pretrain one into the run folder."""
+
+    path: str | None = None
+    num_fields: int = option(ge=1)
+    epochs: int = option(ge=1)
+    lr: float = option(1e-3, gt=0)
+    env_batch_size: int = option(8, ge=1)
+    episode_steps: int = option(50, ge=1)
+
+    def checks(self, at):
+        if self.path and not Path(self.path).is_file():
+            yield (f"{at('path')} must name an existing encoder file (recipes/pretrain_encoder.py writes one), "
+                   f"or be null to pretrain one into the run folder; got {self.path!r}")
+
+
+@frozen
+class PrefillConfig:
+    """``train.prefill``: what acts in the first iterations (demonstrations or random actions)."""
+
+    policy: str = option("random", choices=PREFILL_POLICIES)
+    iterations: int = option(0, ge=0)
+    noise: float = option(0.0, ge=0)
+    demo_scenes: int = option(0, ge=0)
+
+    def checks(self, at):
+        if self.demo_scenes and self.policy == "random":
+            yield f"{at('demo_scenes')} needs a demonstrator: use {at('policy')}=scripted or {at('demo_scenes')}=0"
+
+
+def demonstration_problem(prefill: PrefillConfig, bc_weight: float | None, prefill_path: str = "train.prefill") -> str:
+    """'' unless behaviour cloning (``bc_weight`` > 0) is asked for with no demonstrations to imitate, else why."""
+    if (bc_weight or 0.0) > 0 and prefill.policy == "random":
+        return (f"algo.agent.bc_weight={bc_weight} imitates demonstrations, and {prefill_path}.policy=random records "
+                f"none: use {prefill_path}.policy=scripted or algo.agent.bc_weight=0")
+    return ""
+
+
+@frozen
+class TrainConfig:
+    """``train``: the loop's sizes, the checks on validation simulators, checkpoints and the time limit."""
+
+    env_batch_size: int = option(ge=1)
+    total_frames: int = option(ge=1)
+    prefill: PrefillConfig = section(PrefillConfig)
+    updates_per_iteration: int = option(ge=0)
+    num_trajectories: int = option(ge=1)
+    steps_per_trajectory: int = option(ge=1)
+    eval_every: int = option(ge=0)
+    eval_simulators: int = option(ge=1)
+    eval_seed: int = 2024
+    keep_best: bool = False
+    check_start: bool = False
+    checkpoint_every: int = option(1, ge=1)
+    max_wall_hours: float = option(gt=0)
+
+    def checks(self, at):
+        if self.prefill.demo_scenes > self.env_batch_size:
+            yield (f"{at('prefill.demo_scenes')} must be in [0, {at('env_batch_size')}={self.env_batch_size}]; "
+                   f"got {self.prefill.demo_scenes}")
+
+
+@frozen
+class EvaluationConfig:
+    """``evaluation``: the final protocol (unseen simulators x trials) and its transfer settings."""
+
+    num_simulators: int = option(ge=1)
+    trials: int = option(ge=1)
+    seed: int
+    batch_size: int = option(ge=1)
+    scripted: bool = True
+    ranges: str = option("train", choices=EVALUATION_RANGES)
+    transfer: tuple[dict, ...] = ()
+
+
+@frozen
+class VideoConfig:
+    """``video``: an episode of the trained controller (and the scripted one) as an mp4."""
+
+    enabled: bool = True
+    size: int = option(320, ge=16)
+    fps: int = option(30, ge=1)
+
