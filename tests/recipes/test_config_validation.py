@@ -68,7 +68,7 @@ BAD = [  # (overrides of configs/scoop.yaml, the one problem reported)
     (["+env.num_bad=3"], "env.num_bad is an option of TargetedScoop2D, not of Scoop2D; got 3"),
     (["env.distribution.resolutions=[3]"], "env.distribution is invalid: resolutions must be ints in [32, 1024]"),
     (["env.residual.scale=0"], "env.residual.scale must be > 0; got 0"),
-    (["env.residual.choose_target=maybe"], "env.residual.choose_target must be true or false or one of "
+    (["env.residual.choose_target=maybe"], "env.residual.choose_target must be true, false, or one of "
                                            "('rank', 'position'); got 'maybe'"),
     (["encoder.path=/nonexistent/encoder.pt"], "encoder.path must name an existing encoder file"),
     (["encoder.epochs=0"], "encoder.epochs must be >= 1; got 0"),

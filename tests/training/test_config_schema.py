@@ -53,7 +53,7 @@ def test_valid_values_are_typed_and_defaults_filled():
     ({"count": 1, "sizes": [1, -2]}, "sizes[1] must be >= 1; got -2"),
     ({"count": 1, "sizes": 3}, "sizes must be a non-empty list, each an int >= 1; got 3"),
     ({"count": 1, "pair": [1, 2, 3]}, "pair must be a list of 2, each an int; got [1, 2, 3]"),
-    ({"count": 1, "flag": "on"}, "flag must be true or false or one of ('auto',); got 'on'"),
+    ({"count": 1, "flag": "on"}, "flag must be true, false, or one of ('auto',); got 'on'"),
     ({"count": 1, "names": {"x": 2}}, "names.x must be a string; got 2"),
     ({"count": 1, "inner": {"rate": 0}}, "inner.rate must be in (0, 1]; got 0"),
     ({"count": 1, "inner": {"rate": float("nan")}}, "inner.rate must be a number in (0, 1]; got nan"),

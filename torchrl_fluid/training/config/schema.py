@@ -275,8 +275,10 @@ def _describe(tp, meta) -> str:
     """What ``tp`` with ``meta`` accepts, in words ('an int >= 1', 'null or a number > 0', ...)."""
     members = _union_args(tp)
     if members is not None:
-        words = ["null" if m is type(None) else _describe(m, meta) for m in members]
-        return " or ".join(words)
+        words = []
+        for m in members:
+            words += ["null"] if m is type(None) else ["true", "false"] if m is bool else [_describe(m, meta)]
+        return " or ".join(words) if len(words) == 2 else ", ".join(words[:-1]) + ", or " + words[-1]
     if _is_section(tp):
         return f"a mapping with keys {[f.name for f in dataclasses.fields(tp)]}"
     origin = typing.get_origin(tp) or tp
