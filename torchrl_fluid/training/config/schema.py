@@ -16,7 +16,10 @@ Supported annotations: ``bool``, ``int``, ``float`` (ints accepted; finite),
 ``str``, ``Any``, ``dict`` / ``dict[K, V]``, ``tuple[X, ...]`` and fixed
 ``tuple[X, Y]`` (lists accepted), unions (``X | None``: ``null`` is allowed)
 and nested config dataclasses. A null option whose default is null means the
-library's default; :func:`as_plain` leaves it out.
+library's default; :func:`as_plain` leaves it out. What one field cannot say
+alone (a key that another key makes wrong) a dataclass says in a
+``checks(self, at)`` method: it yields messages, naming keys with ``at(key)``
+(their dotted name in the whole config); it runs once its fields are valid.
 """
 from __future__ import annotations
 
@@ -26,6 +29,8 @@ import types
 import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
+
+from omegaconf import Container, OmegaConf
 
 T = TypeVar("T")
 
@@ -84,10 +89,6 @@ def parse(schema: type[T], data: Any, path: str = "") -> T:
 
 def to_plain(data: Any) -> Any:
     """A hydra ``DictConfig``/``ListConfig`` as plain containers (interpolations resolved); anything else as is."""
-    try:
-        from omegaconf import Container, OmegaConf
-    except ImportError:  # pragma: no cover - omegaconf ships with hydra
-        return data
     if isinstance(data, Container):
         return OmegaConf.to_container(data, resolve=True, throw_on_missing=False)
     return data
