@@ -38,9 +38,8 @@ for run in $RUNS; do
   else
     args+=(experiment="$variant" evaluation.scripted=false)
   fi
-  script=(recipes/scoop.py)   # targeted scooping is a config of the same script
-  [[ $bench == targeted_scoop ]] && script+=(--config-name targeted_scoop)
-  nohup $PY "${script[@]}" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
+  # one training script; the benchmark is its config (configs/scoop.yaml, configs/targeted_scoop.yaml)
+  nohup $PY recipes/scoop.py --config-name "$bench" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
   pids+=($!)
   echo "started $bench/$variant (pid $!)"
 done

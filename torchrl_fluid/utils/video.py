@@ -5,12 +5,12 @@ the wheel, so nothing is downloaded at run time); GIF and PNG through Pillow.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from .atomic import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -24,24 +24,14 @@ def _as_uint8(frame) -> np.ndarray:
     return arr
 
 
-def _atomic_target(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    return Path(tmp)
-
 
 def save_png(frame, path) -> Path:
     """Save one (H, W, 3) frame as a PNG."""
     from PIL import Image
 
     path = Path(path)
-    tmp = _atomic_target(path)
-    try:
+    with atomic_path(path) as tmp:
         Image.fromarray(_as_uint8(frame)).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -55,8 +45,7 @@ def save_video(frames: Sequence, path, fps: int = 30) -> Path:
     if not (isinstance(fps, (int, float)) and fps > 0):
         raise ValueError(f"fps must be > 0; got {fps!r}")
     arrays = [_as_uint8(f) for f in frames]
-    tmp = _atomic_target(path)
-    try:
+    with atomic_path(path) as tmp:
         if path.suffix.lower() == ".gif":
             from PIL import Image
 
@@ -71,7 +60,4 @@ def save_video(frames: Sequence, path, fps: int = 30) -> Path:
             with imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=1) as writer:
                 for a in arrays:
                     writer.append_data(a)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
