@@ -2,7 +2,7 @@
 import torch
 
 from torchrl_fluid.sim import SceneParams2D
-from torchrl_fluid.sim.spoon import spoon_sdf
+from torchrl_fluid.sim.scene2d.spoon import spoon_sdf
 
 SPH_CFG = dict(resolution=32, batch_size=3, max_balls=3)  # the SPH simulator of the interface tests
 
@@ -35,7 +35,7 @@ def surface_heights(sim, scene, x_lo, x_hi, bins):
 
 def water_level_away_from(sim, scene, x_centre, clearance=0.15, bins=24):
     """Free-surface height far from a ball: median of column tops, plus half a particle spacing."""
-    from torchrl_fluid.sim.layout import tank_walls
+    from torchrl_fluid.sim.scene2d.layout import tank_walls
 
     lo, hi = tank_walls(sim.cfg)
     tops = surface_heights(sim, scene, lo + 0.01, hi - 0.01, bins)

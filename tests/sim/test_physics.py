@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D
-from torchrl_fluid.sim.layout import pool_box, submerged_fraction, tank_walls
+from torchrl_fluid.sim.scene2d.layout import pool_box, submerged_fraction, tank_walls
 
 from .helpers import fraction_inside_bodies, kinetic_energy, surface_heights, water_level_away_from
 

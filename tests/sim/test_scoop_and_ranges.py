@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, ScriptedScoop
-from torchrl_fluid.sim.layout import floating_depth, pool_box
+from torchrl_fluid.sim.scene2d.layout import floating_depth, pool_box
 
 
 def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from torchrl_fluid.sim.scripted import APPROACH, ScriptedScoop
+from torchrl_fluid.sim.scene2d.scripted import APPROACH, ScriptedScoop
 
 WATER, FLOOR, R = 0.31, 0.012, 0.03
 SHAPE = torch.tensor([[0.2, 0.08, 0.0, 0.15, 0.025]])

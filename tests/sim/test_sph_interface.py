@@ -5,9 +5,9 @@ import torch
 
 from torchrl_fluid.sim import MPM2DConfig, SceneParams2D, SPH2DConfig, SPHSimulator2D
 from torchrl_fluid.sim import layout
-from torchrl_fluid.sim.observation import resample_velocity
-from torchrl_fluid.sim.sph_boundary import wall_calibration, particle_mass
-from torchrl_fluid.sim.sph_kernels import lattice_sum
+from torchrl_fluid.sim.core.observation import resample_velocity
+from torchrl_fluid.sim.sph.boundary import wall_calibration, particle_mass
+from torchrl_fluid.sim.sph.kernels import lattice_sum
 
 from .helpers import SPH_CFG, sph_params as params
 

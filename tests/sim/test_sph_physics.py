@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import SceneParams2D, ScriptedScoop, SPH2DConfig, SPHSimulator2D
-from torchrl_fluid.sim.layout import floating_depth, submerged_fraction, tank_walls
-from torchrl_fluid.sim.params import VALID_RANGES
-from torchrl_fluid.sim.spoon import spoon_sdf
+from torchrl_fluid.sim.scene2d.layout import floating_depth, submerged_fraction, tank_walls
+from torchrl_fluid.sim.scene2d.params import VALID_RANGES
+from torchrl_fluid.sim.scene2d.spoon import spoon_sdf
 
 from .helpers import fraction_inside_bodies, water_level_away_from
 

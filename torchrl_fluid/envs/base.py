@@ -41,10 +41,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..sim.batching import check_command
-from ..sim.observation import DEFAULT_OBSERVATION_GRID
+from ..sim.core.batching import check_command
+from ..sim.core.observation import DEFAULT_OBSERVATION_GRID
 from ..sim.pool import SimulatorPool2D
-from ..sim.state import DIVERGENCE_REASONS, SimState2D
+from ..sim.scene2d.state import DIVERGENCE_REASONS, SimState2D
 from .distribution import SimulatorDistribution
 
 logger = logging.getLogger("torchrl_fluid.envs")

@@ -12,8 +12,8 @@ from typing import Mapping
 
 import torch
 
-from ..sim.scene2d import RESOLUTION_RANGE
-from ..sim.params import PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D, check_density_draw
+from ..sim.scene2d.scenes import RESOLUTION_RANGE
+from ..sim.scene2d.params import PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D, check_density_draw
 
 # Fixed (non-drawn) values SceneParams2D.default accepts.
 FIXED_KEYS = ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape")

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from ..sim.params import SceneParams2D
+from ..sim.scene2d.params import SceneParams2D
 from ..utils.video import save_video
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from ..sim.runtime import ensure_taichi
+from ..sim.core.runtime import ensure_taichi
 
 from .. import GYM_IDS  # noqa: F401  (registered in torchrl_fluid/__init__.py)
 

@@ -11,7 +11,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from ..sim.scripted import ScriptedScoop
+from ..sim.scene2d.scripted import ScriptedScoop
 
 #: The entry a learner writes the target choice to (see ScriptedScoopPolicy).
 TARGET_CHOICE_KEY = "target_choice"

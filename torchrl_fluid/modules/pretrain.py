@@ -7,7 +7,7 @@ reconstruction loss. Here:
 * :func:`simulator_velocity_fields` does that with :class:`~torchrl_fluid.sim.MPMSimulator2D`,
   :meth:`~torchrl_fluid.sim.SceneParams2D.sample` and uniform random spoon
   accelerations, resampled to the observation grid with
-  :func:`~torchrl_fluid.sim.observation.resample_velocity` (the env's own path);
+  :func:`~torchrl_fluid.sim.core.observation.resample_velocity` (the env's own path);
 * :func:`env_velocity_fields` takes any TorchRL env with a ``"velocity"``
   observation and a random (or given) policy;
 * :func:`pretrain_autoencoder` fits a :class:`VelocityAutoencoder` on those
@@ -41,7 +41,7 @@ def simulator_velocity_fields(num_fields: int = 2000, resolution: int = 64, grid
         simulator: an existing :class:`MPMSimulator2D` to reuse (its batch size wins).
     """
     from ..sim import MPM2DConfig, MPMSimulator2D, SceneParams2D
-    from ..sim.observation import resample_velocity
+    from ..sim.core.observation import resample_velocity
 
     if num_fields < 1:
         raise ValueError(f"num_fields must be >= 1; got {num_fields}")

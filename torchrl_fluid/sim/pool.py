@@ -18,10 +18,10 @@ from typing import Callable, Sequence
 
 import torch
 
-from .mpm2d import MPM2DConfig, MPMSimulator2D
-from .observation import DEFAULT_OBSERVATION_GRID, resample_velocity
-from .params import SceneParams2D
-from .state import SimState2D
+from .mpm2d.simulator import MPM2DConfig, MPMSimulator2D
+from .core.observation import DEFAULT_OBSERVATION_GRID, resample_velocity
+from .scene2d.params import SceneParams2D
+from .scene2d.state import SimState2D
 
 SimulatorFactory = Callable[..., object]
 
@@ -31,7 +31,7 @@ def _build_mpm(resolution: int, batch_size: int, max_balls: int, **kwargs):
 
 
 def _build_sph(resolution: int, batch_size: int, max_balls: int, **kwargs):
-    from .sph2d import SPH2DConfig, SPHSimulator2D
+    from .sph.simulator import SPH2DConfig, SPHSimulator2D
 
     return SPHSimulator2D(SPH2DConfig(resolution=resolution, batch_size=batch_size, max_balls=max_balls, **kwargs))
 

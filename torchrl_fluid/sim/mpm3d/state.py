@@ -5,7 +5,7 @@ from dataclasses import dataclass, fields, replace
 
 import torch
 
-from .state import DIVERGENCE_REASONS, SimulationDiverged  # noqa: F401  (shared with 2D)
+from ..scene2d.state import DIVERGENCE_REASONS, SimulationDiverged  # noqa: F401  (shared with 2D)
 
 CONTACT_KINDS_3D = ("wall", "ball", "cuboid", "strainer", "key")
 

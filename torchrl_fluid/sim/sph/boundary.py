@@ -19,8 +19,8 @@ import math
 
 import torch
 
-from .sph_kernels import cubic_w_torch, lattice_sum
-from .spoon import spoon_local_points, spoon_sdf
+from .kernels import cubic_w_torch, lattice_sum
+from ..scene2d.spoon import spoon_local_points, spoon_sdf
 
 _MAX_SPOON_THICKNESS = 0.06
 _MAX_BALL_RADIUS = 0.1
@@ -154,7 +154,7 @@ def spoon_points(shape: torch.Tensor, spacing: float, layers: int) -> torch.Tens
 
 def spoon_capacity(spacing: float, layers: int) -> int:
     """Boundary slots for the largest valid spoon (width 0.5, height 0.25, |shear| + |flare| up to 2)."""
-    from .params import VALID_RANGES
+    from ..scene2d.params import VALID_RANGES
 
     w = VALID_RANGES["spoon_width"][1]
     h = VALID_RANGES["spoon_height"][1]

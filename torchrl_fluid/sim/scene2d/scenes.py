@@ -19,10 +19,10 @@ import taichi as ti
 import torch
 
 from . import layout as _layout
-from .batching import BatchedScenes, check_command
+from ..core.batching import BatchedScenes, check_command
 from .params import SceneParams2D, VALID_RANGES
-from .rigid2d import RigidBodies2D
-from .runtime import ensure_taichi
+from .rigid import RigidBodies2D
+from ..core.runtime import ensure_taichi
 from .spoon import balls_in_spoon
 from .state import SimState2D
 
@@ -353,6 +353,6 @@ class Scenes2D(RigidBodies2D, BatchedScenes):
 
     def render(self, scene: int = 0, size: int = 384):
         """An (H, W, 3) uint8 frame of one scene: water, balls (a colour each) and spoon."""
-        from .render2d import render_scene
+        from .render import render_scene
 
         return render_scene(self, scene, size=size)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .params3d import VALID_RANGES_3D
+from .params import VALID_RANGES_3D
 
 DEFAULT_DOMAIN = (1.6, 0.96, 0.64)
 

@@ -13,7 +13,7 @@ from typing import Mapping
 
 import torch
 
-from .params import check_range
+from ..scene2d.params import check_range
 
 # Valid ranges (ours: the paper gives no physical ranges for its 3D scenes).
 VALID_RANGES_3D: dict[str, tuple[float, float]] = {

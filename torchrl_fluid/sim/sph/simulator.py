@@ -49,12 +49,12 @@ from dataclasses import dataclass
 import taichi as ti
 import torch
 
-from .params import SceneParams2D, VALID_RANGES
-from . import layout as _layout
-from . import sph_boundary as _bnd
-from .sph_kernels import cubic_dw, cubic_w
-from .rigid2d import _cross, _is_finite, _perp, _rotate
-from .scene2d import Scene2DConfig, Scenes2D, need
+from ..scene2d.params import SceneParams2D, VALID_RANGES
+from ..scene2d import layout as _layout
+from . import boundary as _bnd
+from .kernels import cubic_dw, cubic_w
+from ..scene2d.rigid import _cross, _is_finite, _perp, _rotate
+from ..scene2d.scenes import Scene2DConfig, Scenes2D, need
 
 MAX_NEIGHBOURS = 48  # per water particle; ~13 at rest, ~26 at twice the rest density (divergence)
 _SCENE_STRIDE = 512  # loop iterations per scene in per-scene loops (spreads scenes over CPU threads)

@@ -42,11 +42,11 @@ from dataclasses import dataclass
 import taichi as ti
 import torch
 
-from .params import SceneParams2D
-from .state import DIVERGENCE_REASONS
-from .rigid2d import _cross, _is_finite
-from .mpm_common import SCENE_STRIDE, MPMLayouts, resolve_layout
-from .scene2d import Scene2DConfig, Scenes2D, need
+from ..scene2d.params import SceneParams2D
+from ..scene2d.state import DIVERGENCE_REASONS
+from ..scene2d.rigid import _cross, _is_finite
+from ..core.mpm import SCENE_STRIDE, MPMLayouts, resolve_layout
+from ..scene2d.scenes import Scene2DConfig, Scenes2D, need
 
 
 

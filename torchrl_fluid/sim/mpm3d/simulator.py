@@ -38,13 +38,13 @@ from dataclasses import asdict
 import taichi as ti
 import torch
 
-from .batching import BatchedScenes
-from .mpm_common import SCENE_STRIDE, MPMLayouts, resolve_layout
-from .config3d import MPM3DConfig
-from .params3d import DEFAULT_BALL_RADIUS_3D, SceneParams3D
-from .runtime import ensure_taichi
-from .state3d import SimState3D, DIVERGENCE_REASONS
-from . import layout3d as _layout
+from ..core.batching import BatchedScenes
+from ..core.mpm import SCENE_STRIDE, MPMLayouts, resolve_layout
+from .config import MPM3DConfig
+from .params import DEFAULT_BALL_RADIUS_3D, SceneParams3D
+from ..core.runtime import ensure_taichi
+from .state import SimState3D, DIVERGENCE_REASONS
+from . import layout as _layout
 
 _AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 _BLOCK = 4  # cells per side of a grid block: owned-layout grid loops visit only blocks holding water
@@ -1032,6 +1032,6 @@ class MPMSimulator3D(MPMLayouts, BatchedScenes):
 
     def render(self, scene: int = 0, size: int = 480, view: str = "front"):
         """An (H, W, 3) uint8 frame of one scene (see :mod:`torchrl_fluid.sim.render3d`)."""
-        from .render3d import render_scene_3d
+        from .render import render_scene_3d
 
         return render_scene_3d(self, scene, size=size, view=view)

@@ -37,7 +37,7 @@ def raise_if_diverged(sim, reasons: dict) -> None:
     alive), ``cfg.on_divergence`` and ``scene_parameters(b)``; ``reasons`` maps
     the solver's codes to words.
     """
-    from .state import SimulationDiverged
+    from ..scene2d.state import SimulationDiverged
 
     flags = sim.diverged.to_torch()
     if sim.cfg.on_divergence == "raise" and (flags != 0).any():

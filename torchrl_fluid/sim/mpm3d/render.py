@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .render2d import BACKGROUND, WATER, WALL, ball_colour
+from ..scene2d.render import BACKGROUND, WATER, WALL, ball_colour
 
 SPOUT = (225, 225, 232)
 KEY = (240, 236, 220)
