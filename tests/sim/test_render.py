@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D
-from torchrl_fluid.sim.scene2d.render import BALL_COLOURS, WATER
+from torchrl_fluid.sim.core.palette import BALL_COLOURS, WATER
 from torchrl_fluid.utils.video import save_png, save_video
 
 

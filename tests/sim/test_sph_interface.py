@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, SceneParams2D, SPH2DConfig, SPHSimulator2D
-from torchrl_fluid.sim import layout
+from torchrl_fluid.sim.scene2d import layout
 from torchrl_fluid.sim.core.observation import resample_velocity
 from torchrl_fluid.sim.sph.boundary import wall_calibration, particle_mass
 from torchrl_fluid.sim.sph.kernels import lattice_sum

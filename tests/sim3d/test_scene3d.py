@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import SceneParams3D, TABLE10_ACCELERATION_BOUNDS
-from torchrl_fluid.sim.scene2d.render import ball_colour
+from torchrl_fluid.sim.core.palette import ball_colour
 from torchrl_fluid.utils.video import save_video
 
 from .helpers3d import STRAINER

@@ -42,9 +42,10 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..sim.core.batching import check_command
+from ..sim.core.divergence import DIVERGENCE_REASONS
 from ..sim.core.observation import DEFAULT_OBSERVATION_GRID
 from ..sim.pool import SimulatorPool2D
-from ..sim.scene2d.state import DIVERGENCE_REASONS, SimState2D
+from ..sim.scene2d.state import SimState2D
 from .distribution import SimulatorDistribution
 
 logger = logging.getLogger("torchrl_fluid.envs")

@@ -12,7 +12,7 @@ from typing import Mapping
 
 import torch
 
-from ..sim.scene2d.scenes import RESOLUTION_RANGE
+from ..sim.scene2d.config import RESOLUTION_RANGE
 from ..sim.scene2d.params import PAPER_TRAIN_RANGES, SPOON_SHAPE_KEYS, VALID_RANGES, SceneParams2D, check_density_draw
 
 # Fixed (non-drawn) values SceneParams2D.default accepts.

@@ -18,7 +18,8 @@ from typing import Callable, Sequence
 
 import torch
 
-from .mpm2d.simulator import MPM2DConfig, MPMSimulator2D
+from .mpm2d.config import MPM2DConfig
+from .mpm2d.simulator import MPMSimulator2D
 from .core.observation import DEFAULT_OBSERVATION_GRID, resample_velocity
 from .scene2d.params import SceneParams2D
 from .scene2d.state import SimState2D
@@ -31,7 +32,8 @@ def _build_mpm(resolution: int, batch_size: int, max_balls: int, **kwargs):
 
 
 def _build_sph(resolution: int, batch_size: int, max_balls: int, **kwargs):
-    from .sph.simulator import SPH2DConfig, SPHSimulator2D
+    from .sph.config import SPH2DConfig
+    from .sph.simulator import SPHSimulator2D
 
     return SPHSimulator2D(SPH2DConfig(resolution=resolution, batch_size=batch_size, max_balls=max_balls, **kwargs))
 

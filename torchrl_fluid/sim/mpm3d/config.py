@@ -1,6 +1,6 @@
 """What fixes a 3D simulator's fields and kernels: grid, batch, scene elements, bounds.
 
-Everything that may change per episode is in :class:`~torchrl_fluid.sim.params3d.SceneParams3D`.
+Everything that may change per episode is in :class:`~torchrl_fluid.sim.mpm3d.params.SceneParams3D`.
 Units: metres and seconds; y is up; the default domain is 1.6 x 0.96 x 0.64
 (x:y:z = 5:3:2, the paper's grids 80x48x32 ... 400x240x160 with cubic cells).
 """
@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..core.checks import check_batch_settings, check_bounds, check_contact_settings, check_time_step_settings, need
+from ..core.mpm import check_mpm_settings
 from .params import VALID_RANGES_3D
 
 DEFAULT_DOMAIN = (1.6, 0.96, 0.64)
@@ -26,7 +28,7 @@ RESOLUTION_RANGE_3D = (8, 512)
 
 @dataclass
 class MPM3DConfig:
-    """Configuration of an :class:`~torchrl_fluid.sim.mpm3d.MPMSimulator3D`.
+    """Configuration of an :class:`~torchrl_fluid.sim.mpm3d.simulator.MPMSimulator3D`.
 
     Attributes:
         resolution: cells along x (paper: 80-120 train, 320-400 test); the
@@ -163,10 +165,6 @@ class MPM3DConfig:
 
     # ----------------------------------------------------------- checks
     def validate(self) -> "MPM3DConfig":
-        def need(cond, msg):
-            if not cond:
-                raise ValueError(msg)
-
         lo_r, hi_r = RESOLUTION_RANGE_3D
         need(isinstance(self.resolution, int) and lo_r <= self.resolution <= hi_r,
              f"resolution (cells along x) must be an int in [{lo_r}, {hi_r}] (paper: 80-120 train, 400 test); got {self.resolution!r}")
@@ -177,8 +175,7 @@ class MPM3DConfig:
             need(abs(cells - round(cells)) < 1e-4 and round(cells) >= 8,
                  f"domain side {axis}={L} must be a whole number (>= 8) of cells of dx={self.dx:.5g} "
                  f"(domain[0] / resolution); got {cells:.4f} cells. At the default 5:3:2 domain use a resolution divisible by 5.")
-        need(isinstance(self.batch_size, int) and self.batch_size >= 1, f"batch_size must be an int >= 1; got {self.batch_size!r}")
-        need(isinstance(self.max_balls, int) and 0 <= self.max_balls <= 16, f"max_balls must be an int in [0, 16]; got {self.max_balls!r}")
+        check_batch_settings(self, max_balls_limit=16)
         need(isinstance(self.num_spouts, int) and 0 <= self.num_spouts <= 4, f"num_spouts must be an int in [0, 4]; got {self.num_spouts!r}")
         need(isinstance(self.particles_per_cell, int) and 1 <= self.particles_per_cell <= 3,
              f"particles_per_cell must be an int in [1, 3] (per axis); got {self.particles_per_cell!r}")
@@ -193,11 +190,8 @@ class MPM3DConfig:
             a, b = self.water_box
             need(all(lo[d] <= a[d] < b[d] <= hi[d] for d in range(3)),
                  f"water_box must lie inside the walls {lo} - {hi} with x0 < x1 etc.; got {self.water_box!r}")
-        need(0.0 < self.control_dt <= 0.1, f"control_dt must lie in (0, 0.1] seconds; got {self.control_dt}")
-        need(0.05 <= self.cfl <= 1.0, f"cfl must lie in [0.05, 1.0]; got {self.cfl}")
-        s_lo, s_hi = VALID_RANGES_3D["stiffness"]
-        need(s_lo <= self.max_stiffness <= s_hi, f"max_stiffness must lie in [{s_lo}, {s_hi}]; got {self.max_stiffness}")
-        need(0.0 < self.max_gravity <= VALID_RANGES_3D["gravity"][1], f"max_gravity must lie in (0, {VALID_RANGES_3D['gravity'][1]}]; got {self.max_gravity}")
+        check_time_step_settings(self, VALID_RANGES_3D)
+        check_mpm_settings(self)
         j_lo, j_hi = VALID_RANGES_3D["jet_speed"]
         need(j_lo <= self.max_jet_speed <= j_hi, f"max_jet_speed must lie in [{j_lo}, {j_hi}]; got {self.max_jet_speed}")
         y_min = max(lo[1], self.drain_height + self.dx)
@@ -205,14 +199,9 @@ class MPM3DConfig:
              f"spout_height must lie in ({y_min:.3f}, {hi[1]:.3f}) (inside the walls, a cell above the drain); got {self.spout_height}")
         need(0.5 * self.dx / self.particles_per_cell <= self.nozzle_radius <= 0.25 * float(self.domain[2]),
              f"nozzle_radius must lie in [{0.5 * self.dx / self.particles_per_cell:.4f}, {0.25 * float(self.domain[2]):.4f}] m; got {self.nozzle_radius}")
-        for name in ("spout_velocity_bounds", "spout_acceleration_bounds"):
-            b = getattr(self, name)
-            ok = len(b) == 2 and all(len(x) == 3 for x in b) and all(l <= h for l, h in zip(*b))
-            need(ok, f"{name} must be ((lo_x, lo_z, lo_angle), (hi_x, hi_z, hi_angle)) with lo <= hi; got {b!r}")
-        pb = self.spout_position_bounds
-        if pb is not None:
-            ok = len(pb) == 2 and all(len(x) == 3 for x in pb) and all(l <= h for l, h in zip(*pb))
-            need(ok, f"spout_position_bounds must be ((lo_x, lo_z, lo_angle), (hi_x, hi_z, hi_angle)) with lo <= hi; got {pb!r}")
+        for name in ("spout_velocity_bounds", "spout_acceleration_bounds", "spout_position_bounds"):
+            if getattr(self, name) is not None:
+                check_bounds(name, getattr(self, name), ("x", "z", "angle"))
         (px0, pz0, _), (px1, pz1, _) = self.position_bounds
         m = self.nozzle_radius
         need(lo[0] + m <= px0 and px1 <= hi[0] - m and lo[2] + m <= pz0 and pz1 <= hi[2] - m,
@@ -225,10 +214,5 @@ class MPM3DConfig:
         if self.keys:
             y0 = self.key_boxes[0][1]
             need(lo[1] < y0 and y0 + self.key_thickness <= hi[1], f"key_height must keep the keys inside the walls ({lo[1]:.3f}, {hi[1]:.3f}); got {y0}")
-        need(0.0 <= self.restitution <= 1.0, f"restitution must lie in [0, 1]; got {self.restitution}")
-        need(0.0 <= self.friction <= 2.0, f"friction must lie in [0, 2]; got {self.friction}")
-        need(self.layout in ("auto", "owned", "atomic"), f"layout must be 'auto', 'owned' or 'atomic'; got {self.layout!r}")
-        need(self.on_divergence in ("raise", "flag"), f"on_divergence must be 'raise' or 'flag'; got {self.on_divergence!r}")
-        need(0.0 <= self.coupling_band <= 3.0, f"coupling_band must lie in [0, 3] cells; got {self.coupling_band}")
-        need(isinstance(self.boundary_cells, int) and 2 <= self.boundary_cells <= 8, f"boundary_cells must be an int in [2, 8]; got {self.boundary_cells!r}")
+        check_contact_settings(self)
         return self

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import torch
 
+from ..core.layout import ball_centres, floating_depth, hydrostatic_J, outside_balls, pack_kept, resting_height
+
 
 @dataclass
 class InitialLayout3D:
@@ -71,15 +73,7 @@ def cap_volume(depth: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
 
 def floating_depth_3d(ratio: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
     """Depth of a sphere's lowest point under the waterline at which it floats (Archimedes)."""
-    lo = torch.zeros_like(ratio)
-    hi = 2.0 * radius
-    target = ratio.clamp(0.0, 1.0) * (4.0 / 3.0) * math.pi * radius**3
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        below = cap_volume(mid, radius) < target
-        lo = torch.where(below, mid, lo)
-        hi = torch.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    return floating_depth(cap_volume, ratio.clamp(0.0, 1.0) * (4.0 / 3.0) * math.pi * radius**3, radius)
 
 
 def _spread(k: int, radius: torch.Tensor, lo, hi, gen, dims=(0, 2)) -> torch.Tensor:
@@ -114,27 +108,19 @@ def initial_layout_3d(cfg, params, P: int, generator: torch.Generator | None = N
     balls = torch.zeros(n, Nb, 8)
     vel = torch.zeros(n, Nb, 3)
     if N:
-        if params.ball_position is not None:
-            pos = params.ball_position.clone()
-        else:
-            pos = torch.zeros(n, N, 3)
-            for s in range(n):
-                k = int(params.num_balls[s])
-                if k == 0:
-                    continue
-                if cfg.pool_depth > 0:
-                    xz = _spread(k, radius[s], lo, hi, generator)
-                    floor_y = lo[1] + radius[s, :k] + 1e-3
-                    float_y = level[s] - sub[s, :k] + radius[s, :k]
-                    y = torch.where(ratio[s, :k] < 1.0, torch.maximum(float_y, floor_y), floor_y)
-                    pos[s, :k] = torch.stack([xz[:, 0], y, xz[:, 1]], -1)
-                else:
-                    if params.cuboid is not None and bool(params.cuboid_enabled[s]):
-                        blo, bhi = params.cuboid[s, :3].tolist(), params.cuboid[s, 3:].tolist()
-                    else:
-                        blo = [lo[0] + 0.25 * (hi[0] - lo[0]), lo[1] + 0.4 * (hi[1] - lo[1]), lo[2]]
-                        bhi = [hi[0] - 0.25 * (hi[0] - lo[0]), lo[1] + 0.6 * (hi[1] - lo[1]), hi[2]]
-                    pos[s, :k] = _spread(k, radius[s], blo, bhi, generator, dims=(0, 1, 2))
+        def draw(s, k):  # on the pool, or in the cuboid (the middle of the box) without one
+            if cfg.pool_depth > 0:
+                xz = _spread(k, radius[s], lo, hi, generator)
+                y = resting_height(lo[1], level[s], sub[s, :k], radius[s, :k], ratio[s, :k])
+                return torch.stack([xz[:, 0], y, xz[:, 1]], -1)
+            if params.cuboid is not None and bool(params.cuboid_enabled[s]):
+                blo, bhi = params.cuboid[s, :3].tolist(), params.cuboid[s, 3:].tolist()
+            else:
+                blo = [lo[0] + 0.25 * (hi[0] - lo[0]), lo[1] + 0.4 * (hi[1] - lo[1]), lo[2]]
+                bhi = [hi[0] - 0.25 * (hi[0] - lo[0]), lo[1] + 0.6 * (hi[1] - lo[1]), hi[2]]
+            return _spread(k, radius[s], blo, bhi, generator, dims=(0, 1, 2))
+
+        pos = ball_centres(params, 3, draw)
         lo_t, hi_t = torch.tensor(lo), torch.tensor(hi)
         r = radius[..., None]
         out = ((pos < lo_t + r - 1e-6) | (pos > hi_t - r + 1e-6)).any(-1) & present
@@ -169,18 +155,11 @@ def initial_layout_3d(cfg, params, P: int, generator: torch.Generator | None = N
     pts = lattice[None].expand(n, -1, -1)
     keep = torch.ones(n, M, dtype=torch.bool)
     if N and M:
-        h = cfg.dx / cfg.particles_per_cell
-        d = (pts[:, :, None, :] - balls[:, None, :N, :3]).norm(dim=-1)
-        keep &= ~((d < radius[:, None, :] + 0.25 * h) & present[:, None, :]).any(-1)
-    counts = keep.sum(-1)
-    order = torch.argsort((~keep).to(torch.int8), dim=1, stable=True)
-    packed = torch.gather(pts, 1, order[..., None].expand(-1, -1, 3))
-    depth_below = (level[:, None] - packed[..., 1]).clamp_min(0.0)
-    in_pool = packed[..., 1] < pool_top + 1e-6 if cfg.pool_depth > 0 else torch.zeros_like(depth_below, dtype=torch.bool)
-    J = torch.where(in_pool, 1.0 - params.gravity[:, None] * depth_below / params.stiffness[:, None], torch.ones_like(depth_below))
-    J = J.clamp(0.5, 1.0)
-    valid = torch.arange(M)[None, :] < counts[:, None]
-    J = torch.where(valid, J, torch.ones_like(J))
+        keep &= outside_balls(pts, balls[:, :N, :3], radius, present, 0.25 * (cfg.dx / cfg.particles_per_cell))
+    packed, counts = pack_kept(pts, keep)
+    in_pool = (packed[..., 1] < pool_top + 1e-6 if cfg.pool_depth > 0
+               else torch.zeros_like(packed[..., 1], dtype=torch.bool))
+    J = hydrostatic_J(packed[..., 1], level, params.gravity, params.stiffness, counts, in_pool=in_pool)
     if M > P:
         raise ValueError(f"max_particles={P} is below the {M} particles of the initial water; raise it or leave it None")
     pad = P - M

@@ -1,6 +1,6 @@
 """Per-scene physical parameters of the 3D spout scenes, their valid ranges and checks.
 
-Like :mod:`torchrl_fluid.sim.params` for 2D: everything that may change per
+Like :mod:`torchrl_fluid.sim.scene2d.params` for 2D: everything that may change per
 episode (gravity, stiffness, jet speed, balls, initial spout poses, the
 confining cuboid) is a per-scene tensor, so a simulator takes new values at
 reset without recompiling. Lengths are metres in the simulator's domain
@@ -8,12 +8,14 @@ reset without recompiling. Lengths are metres in the simulator's domain
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from typing import Mapping
 
 import torch
 
-from ..scene2d.params import check_range
+from ..core.checks import check_range
+from ..core.params import (SceneParams, check_balls, check_below_bounds, check_finite, check_shapes, checked_num_balls,
+                           cpu_copies, draw_uniform, ranges_to_draw, to_float)
 
 # Valid ranges (ours: the paper gives no physical ranges for its 3D scenes).
 VALID_RANGES_3D: dict[str, tuple[float, float]] = {
@@ -35,7 +37,7 @@ DEFAULT_BALL_RADIUS_3D = 0.05
 
 
 @dataclass
-class SceneParams3D:
+class SceneParams3D(SceneParams):
     """Physical parameters for ``n`` scenes (first dim of every tensor).
 
     Attributes:
@@ -68,14 +70,6 @@ class SceneParams3D:
     spout_pose: torch.Tensor | None = None
     cuboid: torch.Tensor | None = None
     cuboid_enabled: torch.Tensor | None = None
-
-    @property
-    def n(self) -> int:
-        return int(self.gravity.shape[0])
-
-    @property
-    def max_balls(self) -> int:
-        return int(self.density_ratio.shape[1])
 
     @classmethod
     def default(
@@ -114,31 +108,13 @@ class SceneParams3D:
         ``fixed`` overrides :meth:`default`'s values, and a parameter it names
         is not drawn, even where ``ranges`` (or the default ranges) name it.
         """
-        ranges = dict(TRAIN_RANGES_3D if ranges is None else ranges)
-        unknown = set(ranges) - set(VALID_RANGES_3D)
-        if unknown:
-            raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES_3D)}")
-        for key in fixed:
-            ranges.pop(key, None)
+        ranges = ranges_to_draw(ranges, TRAIN_RANGES_3D, VALID_RANGES_3D, fixed)
         p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
         shapes = {"gravity": (n,), "stiffness": (n,), "jet_speed": (n,),
                   "density_ratio": (n, max_balls), "ball_radius": (n, max_balls)}
-        for key, (lo, hi) in ranges.items():
-            if lo > hi:
-                raise ValueError(f"range for {key} has low > high: {(lo, hi)}")
-            setattr(p, key, lo + (hi - lo) * torch.rand(shapes[key], generator=generator))
+        for key in ranges:
+            setattr(p, key, draw_uniform(ranges, key, shapes[key], generator))
         return p
-
-    def index(self, idx) -> "SceneParams3D":
-        """The parameters of a subset of scenes."""
-        return SceneParams3D(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[idx])
-                                for f in fields(self)})
-
-    def to_dict(self) -> dict[str, torch.Tensor]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
-
-    def replace(self, **changes) -> "SceneParams3D":
-        return replace(self, **changes)
 
     def validate(self, max_balls: int, num_spouts: int, min_radius: float = 0.0,
                  max_stiffness: float | None = None, max_gravity: float | None = None,
@@ -149,47 +125,21 @@ class SceneParams3D:
         The ``max_*`` bounds are the simulator's time-step bounds.
         """
         n = self.n
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if v is not None and not isinstance(v, torch.Tensor):
-                v = torch.as_tensor(v)
-            out[f.name] = None if v is None else v.detach().cpu().clone()  # never alias the caller's tensors
-        expected = {
+        out = cpu_copies(self)
+        check_shapes(out, {
             "gravity": (n,), "stiffness": (n,), "jet_speed": (n,), "num_balls": (n,),
             "density_ratio": (n, max_balls), "ball_radius": (n, max_balls),
             "ball_position": (n, max_balls, 3), "ball_velocity": (n, max_balls, 3),
             "spout_pose": (n, num_spouts, 3), "cuboid": (n, 6), "cuboid_enabled": (n,),
-        }
-        for key, shape in expected.items():
-            v = out[key]
-            if v is not None and tuple(v.shape) != shape:
-                raise ValueError(f"{key} must have shape {shape} (scenes={n}, max_balls={max_balls}, "
-                                 f"spouts={num_spouts}); got {tuple(v.shape)}")
-        nb = out["num_balls"]
-        if nb.is_floating_point() and not torch.equal(nb, nb.round()):
-            raise ValueError(f"num_balls must be integers; got {nb.tolist()}")
-        nb = nb.long()
-        if ((nb < 0) | (nb > max_balls)).any():
-            raise ValueError(f"num_balls must lie in [0, {max_balls}] (the simulator's max_balls); got {nb.tolist()}")
-        out["num_balls"] = nb
-        for key in ("gravity", "stiffness", "jet_speed", "density_ratio", "ball_radius",
-                    "ball_position", "ball_velocity", "spout_pose", "cuboid"):
-            if out[key] is not None:
-                out[key] = out[key].float()
-        present = torch.arange(max_balls)[None, :] < nb[:, None]
+        }, f"scenes={n}, max_balls={max_balls}, spouts={num_spouts}")
+        out["num_balls"] = checked_num_balls(out["num_balls"], max_balls)
+        to_float(out, ("gravity", "stiffness", "jet_speed", "density_ratio", "ball_radius",
+                       "ball_position", "ball_velocity", "spout_pose", "cuboid"))
         for key in ("gravity", "stiffness", "jet_speed"):
             check_range(key, out[key], *VALID_RANGES_3D[key])
-        check_range("density_ratio", out["density_ratio"], *VALID_RANGES_3D["density_ratio"], mask=present)
-        lo_r, hi_r = VALID_RANGES_3D["ball_radius"]
-        check_range("ball_radius", out["ball_radius"], max(lo_r, min_radius), hi_r, mask=present)
-        for key, bound in (("stiffness", max_stiffness), ("gravity", max_gravity), ("jet_speed", max_jet_speed)):
-            if bound is not None and (out[key] > bound).any():
-                raise ValueError(f"{key} must be <= the simulator's max_{key}={bound} (its time step is sized for it); "
-                                 f"got {out[key].max().item():.3g}. Build the simulator with a larger max_{key}.")
-        for key in ("ball_position", "ball_velocity", "spout_pose", "cuboid"):
-            if out[key] is not None and not torch.isfinite(out[key]).all():
-                raise ValueError(f"{key} must be finite")
+        check_balls(out, VALID_RANGES_3D, max_balls, min_radius)
+        check_below_bounds(out, {"stiffness": max_stiffness, "gravity": max_gravity, "jet_speed": max_jet_speed})
+        check_finite(out, ("ball_position", "ball_velocity", "spout_pose", "cuboid"))
         if out["cuboid"] is not None:
             c = out["cuboid"]
             if (c[:, 3:] <= c[:, :3]).any():

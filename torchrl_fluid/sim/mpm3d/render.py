@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from ..scene2d.render import BACKGROUND, WATER, WALL, ball_colour
+from ..core.palette import BACKGROUND, WATER, WALL, ball_colour
 
 SPOUT = (225, 225, 232)
 KEY = (240, 236, 220)
@@ -151,7 +151,7 @@ def render_frame_3d(
 
 
 def render_scene_3d(sim, scene: int = 0, size: int = 480, view: str = "front") -> torch.Tensor:
-    """Frame of scene ``scene`` of an :class:`~torchrl_fluid.sim.mpm3d.MPMSimulator3D`."""
+    """Frame of scene ``scene`` of an :class:`~torchrl_fluid.sim.mpm3d.simulator.MPMSimulator3D`."""
     if not (isinstance(scene, int) and 0 <= scene < sim.B):
         raise ValueError(f"scene must be an int in [0, {sim.B - 1}]; got {scene!r}")
     x, _, mask = sim.particles()

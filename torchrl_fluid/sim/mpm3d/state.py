@@ -1,17 +1,17 @@
 """What a 3D simulator reports (torch tensors on CPU)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import torch
 
-from ..scene2d.state import DIVERGENCE_REASONS, SimulationDiverged  # noqa: F401  (shared with 2D)
+from ..core.records import TensorRecord
 
 CONTACT_KINDS_3D = ("wall", "ball", "cuboid", "strainer", "key")
 
 
 @dataclass
-class SimState3D:
+class SimState3D(TensorRecord):
     """A snapshot of B scenes; N = max_balls, S = num_spouts, K = num_keys (0 without keys).
 
     Attributes:
@@ -54,17 +54,3 @@ class SimState3D:
     time: torch.Tensor
     diverged: torch.Tensor
     grid_velocity: torch.Tensor | None = None
-
-    def sanitized(self, rows: torch.Tensor) -> "SimState3D":
-        """Zero the float entries of flagged scenes so no NaN leaves the simulator."""
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, torch.Tensor) and v.is_floating_point():
-                v = v.clone()
-                v[rows] = 0.0
-            out[f.name] = v
-        return replace(self, **out)
-
-    def to_dict(self) -> dict[str, torch.Tensor]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}

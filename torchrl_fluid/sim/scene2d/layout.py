@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import torch
 
+from ..core.layout import (ball_centres, floating_depth as _floating_depth, hydrostatic_J, outside_balls, pack_kept,
+                           resting_height)
 from .spoon import spoon_sdf
 
 
@@ -66,15 +68,7 @@ def submerged_fraction(depth: torch.Tensor, radius: torch.Tensor) -> torch.Tenso
 
 def floating_depth(ratio: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
     """Depth of the lowest point below the waterline at which a disc of this density ratio floats."""
-    lo = torch.zeros_like(ratio)
-    hi = 2.0 * radius
-    target = ratio.clamp(0.0, 1.0)
-    for _ in range(40):  # bisection; the fraction is monotonic in depth
-        mid = 0.5 * (lo + hi)
-        below = submerged_fraction(mid, radius) < target
-        lo = torch.where(below, mid, lo)
-        hi = torch.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+    return _floating_depth(submerged_fraction, ratio.clamp(0.0, 1.0), radius)
 
 
 def _draw_ball_x(n_balls: int, radius: torch.Tensor, x0: float, x1: float, gen, gap: float) -> torch.Tensor:
@@ -106,18 +100,11 @@ def initial_layout(cfg, params, P: int, generator: torch.Generator | None = None
 
     balls = torch.zeros(n, Nb, 5)
     if N:
-        if params.ball_position is not None:
-            pos = params.ball_position.clone()
-        else:
-            pos = torch.zeros(n, N, 2)
-            for s in range(n):
-                k = int(params.num_balls[s])
-                if k == 0:
-                    continue
-                pos[s, :k, 0] = _draw_ball_x(k, radius[s], x0 + 0.01, x1 - 0.01, generator, gap=0.01)
-                floor_y = y0 + radius[s, :k] + 1e-3
-                float_y = level[s] - sub_depth[s, :k] + radius[s, :k]
-                pos[s, :k, 1] = torch.where(ratio[s, :k] < 1.0, torch.maximum(float_y, floor_y), floor_y)
+        def draw(s, k):  # along the pool, each floating or resting on the floor
+            x = _draw_ball_x(k, radius[s], x0 + 0.01, x1 - 0.01, generator, gap=0.01)
+            return torch.stack([x, resting_height(y0, level[s], sub_depth[s, :k], radius[s, :k], ratio[s, :k])], -1)
+
+        pos = ball_centres(params, 2, draw)
         lo = x0 + radius
         hi = x1 - radius
         if present.any():
@@ -150,18 +137,11 @@ def initial_layout(cfg, params, P: int, generator: torch.Generator | None = None
     pts = lattice[None].expand(n, -1, -1)
     keep = torch.ones(n, lattice.shape[0], dtype=torch.bool)
     if N:
-        d = (pts[:, :, None, :] - balls[:, None, :N, :2]).norm(dim=-1)  # (n, P, N)
-        inside = (d < radius[:, None, :] + 0.25 / (cfg.resolution * cfg.particles_per_cell)) & present[:, None, :]
-        keep &= ~inside.any(-1)
+        keep &= outside_balls(pts, balls[:, :N, :2], radius, present, 0.25 / (cfg.resolution * cfg.particles_per_cell))
     keep &= spoon_sdf(pts, pose, params.spoon_shape) > 0.0
-    counts = keep.sum(-1)
-    order = torch.argsort((~keep).to(torch.int8), dim=1, stable=True)
-    packed = torch.gather(pts, 1, order[..., None].expand(-1, -1, 2))
+    packed, counts = pack_kept(pts, keep)
     # Hydrostatic start: pressure E (1 - J) = rho g (level - y).
-    depth_below = (level[:, None] - packed[..., 1]).clamp_min(0.0)
-    J = (1.0 - params.gravity[:, None] * depth_below / params.stiffness[:, None]).clamp(0.5, 1.0)
-    valid = torch.arange(lattice.shape[0])[None, :] < counts[:, None]
-    J = torch.where(valid, J, torch.ones_like(J))
+    J = hydrostatic_J(packed[..., 1], level, params.gravity, params.stiffness, counts)
     if lattice.shape[0] < P:  # an empty tank still has one (unused) slot
         pad = P - lattice.shape[0]
         packed = torch.cat([packed, torch.full((n, pad, 2), 0.5)], 1)

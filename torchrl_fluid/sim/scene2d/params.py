@@ -8,10 +8,14 @@ config.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from typing import Mapping
 
 import torch
+
+from ..core.checks import check_range
+from ..core.params import (SceneParams, check_balls, check_below_bounds, check_finite, check_shapes, checked_num_balls,
+                           cpu_copies, draw_uniform, ranges_to_draw, to_float)
 
 # Valid ranges, wider than the paper's (its values in the comments).
 VALID_RANGES: dict[str, tuple[float, float]] = {
@@ -55,18 +59,6 @@ SPOON_SHAPE_KEYS = ("spoon_width", "spoon_height", "spoon_shear", "spoon_flare",
 RANGES_OF_FIXED = {"density_ratio": ("density_ratio", "fluid_solid_density"), "spoon_shape": SPOON_SHAPE_KEYS}
 
 
-def check_range(name: str, value: torch.Tensor, low: float, high: float, mask: torch.Tensor | None = None) -> None:
-    """Raise ValueError naming ``name`` if any (masked) entry is non-finite or outside [low, high]."""
-    v = value if mask is None else value[mask]
-    if v.numel() == 0:
-        return
-    if not torch.isfinite(v).all():
-        raise ValueError(f"{name} must be finite; got {v[~torch.isfinite(v)].flatten()[:4].tolist()}")
-    bad = (v < low) | (v > high)
-    if bad.any():
-        raise ValueError(f"{name} must lie in [{low}, {high}]; got {v[bad].flatten()[:4].tolist()}")
-
-
 def check_density_draw(ranges: Mapping[str, tuple[float, float]], density_per: str) -> None:
     """Raise ValueError unless ``ranges`` and ``density_per`` describe one valid density draw.
 
@@ -84,7 +76,7 @@ def check_density_draw(ranges: Mapping[str, tuple[float, float]], density_per: s
 
 
 @dataclass
-class SceneParams2D:
+class SceneParams2D(SceneParams):
     """Physical parameters for ``n`` scenes (first dim of every tensor).
 
     Attributes:
@@ -95,7 +87,7 @@ class SceneParams2D:
         density_ratio: (n, max_balls) ball density over water density.
         ball_radius: (n, max_balls) radii.
         spoon_shape: (n, 5) width, wall height, shear, flare, thickness
-            (see :mod:`torchrl_fluid.sim.spoon`).
+            (see :mod:`torchrl_fluid.sim.scene2d.spoon`).
         ball_position: optional (n, max_balls, 2) initial centres; ``None``
             draws a non-overlapping layout at the water surface.
         spoon_pose: optional (n, 3) initial (x, y, angle); ``None`` puts the
@@ -116,14 +108,6 @@ class SceneParams2D:
     spoon_pose: torch.Tensor | None = None
     viscosity: torch.Tensor | None = None
     vorticity: torch.Tensor | None = None
-
-    @property
-    def n(self) -> int:
-        return int(self.gravity.shape[0])
-
-    @property
-    def max_balls(self) -> int:
-        return int(self.density_ratio.shape[1])
 
     @classmethod
     def default(
@@ -174,21 +158,12 @@ class SceneParams2D:
         range: a fixed ``density_ratio`` also stops a ``fluid_solid_density``
         draw, a fixed ``spoon_shape`` every ``spoon_*`` draw.
         """
-        ranges = dict(PAPER_TRAIN_RANGES if ranges is None else ranges)
-        unknown = set(ranges) - set(VALID_RANGES)
-        if unknown:
-            raise ValueError(f"unknown parameter ranges {sorted(unknown)}; valid keys: {sorted(VALID_RANGES)}")
-        for key in fixed:
-            for drawn in RANGES_OF_FIXED.get(key, (key,)):
-                ranges.pop(drawn, None)
+        ranges = ranges_to_draw(ranges, PAPER_TRAIN_RANGES, VALID_RANGES, fixed, drawn_by=RANGES_OF_FIXED)
         check_density_draw(ranges, density_per)
         p = cls.default(n, max_balls=max_balls, num_balls=num_balls, **fixed)
 
         def draw(key, shape):
-            lo, hi = ranges[key]
-            if lo > hi:
-                raise ValueError(f"range for {key} has low > high: {(lo, hi)}")
-            return lo + (hi - lo) * torch.rand(shape, generator=generator)
+            return draw_uniform(ranges, key, shape, generator)
 
         if "gravity" in ranges:
             p.gravity = draw("gravity", (n,))
@@ -209,16 +184,6 @@ class SceneParams2D:
                 setattr(p, key, draw(key, (n,)))
         return p
 
-    def index(self, idx) -> "SceneParams2D":
-        """The parameters of a subset of scenes."""
-        return SceneParams2D(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[idx]) for f in fields(self)})
-
-    def to_dict(self) -> dict[str, torch.Tensor]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
-
-    def replace(self, **changes) -> "SceneParams2D":
-        return replace(self, **changes)
-
     def validate(self, max_balls: int, min_thickness: float = 0.0, max_stiffness: float | None = None,
                  max_gravity: float | None = None, min_radius: float = 0.0) -> "SceneParams2D":
         """Check shapes, dtypes and ranges; return a float32/int64 copy on CPU.
@@ -228,61 +193,25 @@ class SceneParams2D:
         ``min_thickness``/``min_radius`` its resolution limits.
         """
         n = self.n
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if v is None:
-                out[f.name] = None
-                continue
-            if not isinstance(v, torch.Tensor):
-                v = torch.as_tensor(v)
-            out[f.name] = v.detach().cpu()
-        expected = {
+        out = cpu_copies(self)
+        check_shapes(out, {
             "gravity": (n,), "stiffness": (n,), "num_balls": (n,),
             "density_ratio": (n, max_balls), "ball_radius": (n, max_balls), "spoon_shape": (n, 5),
             "ball_position": (n, max_balls, 2), "spoon_pose": (n, 3),
             "viscosity": (n,), "vorticity": (n,),
-        }
-        for key, shape in expected.items():
-            v = out[key]
-            if v is not None and tuple(v.shape) != shape:
-                raise ValueError(f"{key} must have shape {shape} (scenes={n}, max_balls={max_balls}); got {tuple(v.shape)}")
-        nb = out["num_balls"]
-        if nb.is_floating_point():
-            if not torch.equal(nb, nb.round()):
-                raise ValueError(f"num_balls must be integers; got {nb.tolist()}")
-        nb = nb.long()
-        if ((nb < 0) | (nb > max_balls)).any():
-            raise ValueError(f"num_balls must lie in [0, {max_balls}] (the simulator's max_balls); got {nb.tolist()}")
-        out["num_balls"] = nb
-        for key in ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape", "ball_position", "spoon_pose",
-                    "viscosity", "vorticity"):
-            if out[key] is not None:
-                out[key] = out[key].float()
-        present = torch.arange(max_balls)[None, :] < nb[:, None]
-        check_range("gravity", out["gravity"], *VALID_RANGES["gravity"])
-        check_range("stiffness", out["stiffness"], *VALID_RANGES["stiffness"])
-        for key in ("viscosity", "vorticity"):
+        }, f"scenes={n}, max_balls={max_balls}")
+        out["num_balls"] = checked_num_balls(out["num_balls"], max_balls)
+        to_float(out, ("gravity", "stiffness", "density_ratio", "ball_radius", "spoon_shape", "ball_position",
+                       "spoon_pose", "viscosity", "vorticity"))
+        for key in ("gravity", "stiffness", "viscosity", "vorticity"):
             if out[key] is not None:
                 check_range(key, out[key], *VALID_RANGES[key])
-        check_range("density_ratio", out["density_ratio"], *VALID_RANGES["density_ratio"], mask=present)
-        lo_r, hi_r = VALID_RANGES["ball_radius"]
-        check_range("ball_radius", out["ball_radius"], max(lo_r, min_radius), hi_r, mask=present)
+        check_balls(out, VALID_RANGES, max_balls, min_radius)
         for col, key in enumerate(SPOON_SHAPE_KEYS):
             lo, hi = VALID_RANGES[key]
             if key == "spoon_thickness":
                 lo = max(lo, min_thickness)
             check_range(key, out["spoon_shape"][:, col], lo, hi)
-        if max_stiffness is not None and (out["stiffness"] > max_stiffness).any():
-            raise ValueError(
-                f"stiffness must be <= the simulator's max_stiffness={max_stiffness} (its time step is sized for it); "
-                f"got {out['stiffness'].max().item():.1f}. Build the simulator with a larger max_stiffness."
-            )
-        if max_gravity is not None and (out["gravity"] > max_gravity).any():
-            raise ValueError(
-                f"gravity must be <= the simulator's max_gravity={max_gravity}; got {out['gravity'].max().item():.1f}."
-            )
-        for key in ("ball_position", "spoon_pose"):
-            if out[key] is not None and not torch.isfinite(out[key]).all():
-                raise ValueError(f"{key} must be finite")
+        check_below_bounds(out, {"stiffness": max_stiffness, "gravity": max_gravity})
+        check_finite(out, ("ball_position", "spoon_pose"))
         return SceneParams2D(**out)

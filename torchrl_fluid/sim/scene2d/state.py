@@ -1,34 +1,15 @@
-"""What a 2D simulator reports, and the error it raises when a scene blows up."""
+"""What a 2D simulator reports (torch tensors on CPU)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import torch
 
-DIVERGENCE_REASONS = {
-    1: "non-finite particle state",
-    2: "particle speed above dx/dt (a particle crossed a cell in one substep)",
-    3: "particle volume ratio J fell below 0.05 (extreme compression)",
-    4: "non-finite or runaway ball velocity",
-}
-
-
-class SimulationDiverged(RuntimeError):
-    """A scene's state went non-finite or ran away; names the scene and its parameters."""
-
-    def __init__(self, scene: int, reason: str, parameters: dict):
-        self.scene = scene
-        self.reason = reason
-        self.parameters = parameters
-        super().__init__(
-            f"scene {scene} diverged: {reason}. Parameters: {parameters}. "
-            "Lower the stiffness or gravity, raise the resolution, or build the simulator with a "
-            "smaller cfl; with on_divergence='flag' the scene is frozen and flagged instead."
-        )
+from ..core.records import TensorRecord
 
 
 @dataclass
-class SimState2D:
+class SimState2D(TensorRecord):
     """A snapshot of B scenes. Shapes use B scenes and N = max_balls ball slots.
 
     Attributes:
@@ -66,17 +47,3 @@ class SimState2D:
     time: torch.Tensor
     diverged: torch.Tensor
     grid_velocity: torch.Tensor | None = None
-
-    def sanitized(self, rows: torch.Tensor) -> "SimState2D":
-        """Zero the float entries of flagged scenes so no NaN leaves the simulator."""
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, torch.Tensor) and v.is_floating_point():
-                v = v.clone()
-                v[rows] = 0.0
-            out[f.name] = v
-        return replace(self, **out)
-
-    def to_dict(self) -> dict[str, torch.Tensor]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}

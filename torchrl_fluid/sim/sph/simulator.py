@@ -1,6 +1,6 @@
 """Batched 2D weakly compressible SPH water (Becker & Teschner 2007) with coupled balls and the spoon.
 
-A drop-in for :class:`~torchrl_fluid.sim.mpm2d.MPMSimulator2D`: the same scenes
+A drop-in for :class:`~torchrl_fluid.sim.mpm2d.simulator.MPMSimulator2D`: the same scenes
 (unit-square tank, up to ``max_balls`` rigid discs, the kinematic spoon driven
 by acceleration commands), the same :class:`SceneParams2D`, the same
 :class:`SimState2D` out and the same batched interface, so every 2D benchmark
@@ -15,7 +15,7 @@ Method, per substep (``dt`` from the CFL condition, fixed per simulator):
 2. density by summation over the 5 rows of 5 neighbouring cells (each row one
    contiguous run of the sorted particles), which also records each particle's
    neighbour list for the force pass, with the boundary
-   particles' volumes ``psi`` (Akinci et al. 2012, :mod:`.sph_boundary`); Tait
+   particles' volumes ``psi`` (Akinci et al. 2012, :mod:`.boundary`); Tait
    pressure ``p = K/7 ((rho/rho0)^7 - 1)``, clamped at 0 (no tension at the
    free surface), where ``K`` is the scene's ``stiffness``: the same bulk
    modulus, so the same sound speed ``c = sqrt(K / rho0)`` and compressibility,
@@ -43,25 +43,20 @@ sort and the bodies run one thread per scene.
 """
 
 
-import math
-from dataclasses import dataclass
-
 import taichi as ti
 import torch
 
-from ..scene2d.params import SceneParams2D, VALID_RANGES
+from ..core.batching import SCENE_STRIDE
+from ..core.ti_math import all_finite, cross2, perp, rotate2
 from ..scene2d import layout as _layout
+from ..scene2d.params import SceneParams2D
+from ..scene2d.scenes import Scenes2D
 from . import boundary as _bnd
+from .config import SPH2DConfig
 from .kernels import cubic_dw, cubic_w
-from ..scene2d.rigid import _cross, _is_finite, _perp, _rotate
-from ..scene2d.scenes import Scene2DConfig, Scenes2D, need
 
 MAX_NEIGHBOURS = 48  # per water particle; ~13 at rest, ~26 at twice the rest density (divergence)
-_SCENE_STRIDE = 512  # loop iterations per scene in per-scene loops (spreads scenes over CPU threads)
 EOS_EXPONENT = 7.0
-
-# The paper's ranges for its SPH test scenes (Table 6).
-PAPER_SPH_RANGES = {"gravity": (30.0, 50.0), "density_ratio": (0.5, 1.0)}
 
 SPH_DIVERGENCE_REASONS = {
     1: "non-finite particle state",
@@ -69,71 +64,6 @@ SPH_DIVERGENCE_REASONS = {
     3: "density above twice the rest density (extreme compression)",
     4: "non-finite or runaway ball velocity",
 }
-
-
-@dataclass
-class SPH2DConfig(Scene2DConfig):
-    """What fixes a 2D SPH simulator's fields and kernels (all else is per-scene, see SceneParams2D).
-
-    Attributes (beside :class:`~torchrl_fluid.sim.scene2d.Scene2DConfig`'s):
-        resolution: cells per side of the unit tank, as for MPM: the particle
-            spacing is ``1 / (2 resolution)`` (the same lattice, so the same
-            particle count, as MPM at this resolution), the smoothing length
-            one spacing, and the neighbour grid and ``grid_velocity`` have
-            ``resolution`` cells per side. 216 gives the paper's ~54K particles.
-        particles_per_cell: fixed at 2 (the kernel support is one cell).
-        cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(max_stiffness)``.
-        max_viscosity: the largest viscosity a scene may use; the substep
-            count is sized for it, as for ``max_stiffness`` and ``max_gravity``.
-        viscosity, vorticity: defaults for scenes whose SceneParams2D leave
-            ``viscosity`` / ``vorticity`` at None.
-        artificial_viscosity: alpha of the viscosity floor ``alpha h c / 8``
-            added to every scene's viscosity (keeps WCSPH stable at nu = 0).
-        boundary_layers: boundary-particle layers per surface.
-    """
-
-    cfl: float = 0.4
-    max_viscosity: float = 0.02
-    viscosity: float = 0.004
-    vorticity: float = 0.0
-    artificial_viscosity: float = 0.05
-    boundary_layers: int = 2
-
-    resolution_hint = "216 gives ~54K particles"
-
-    def validate(self) -> "SPH2DConfig":
-        super().validate()
-        need(self.particles_per_cell == 2, f"particles_per_cell must be 2 for SPH (kernel support = one cell); got {self.particles_per_cell!r}")
-        need(0.05 <= self.cfl <= 0.8, f"cfl must lie in [0.05, 0.8]; got {self.cfl}")
-        v_lo, v_hi = VALID_RANGES["viscosity"]
-        need(v_lo <= self.max_viscosity <= v_hi, f"max_viscosity must lie in [{v_lo}, {v_hi}]; got {self.max_viscosity}")
-        need(v_lo <= self.viscosity <= self.max_viscosity, f"viscosity must lie in [0, max_viscosity={self.max_viscosity}]; got {self.viscosity}")
-        o_lo, o_hi = VALID_RANGES["vorticity"]
-        need(o_lo <= self.vorticity <= o_hi, f"vorticity must lie in [{o_lo}, {o_hi}]; got {self.vorticity}")
-        need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
-        need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
-             f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
-        return self
-
-    @property
-    def spacing(self) -> float:
-        """Particle spacing = smoothing length h."""
-        return 1.0 / (self.resolution * self.particles_per_cell)
-
-    def effective_viscosity(self, viscosity: float, stiffness: float) -> float:
-        """nu + alpha h c / 8: the kinematic viscosity the kernels apply."""
-        return viscosity + self.artificial_viscosity * self.spacing * math.sqrt(stiffness) / 8.0
-
-    @property
-    def num_substeps(self) -> int:
-        """Substeps per control step: CFL (sound), force (gravity) and viscous limits at the config's maxima."""
-        h = self.spacing
-        c = math.sqrt(self.max_stiffness)
-        dt_sound = self.cfl * h / (c + self.reference_speed)
-        dt_force = 0.25 * math.sqrt(h / self.max_gravity)
-        dt_visc = 0.125 * h * h / max(self.effective_viscosity(self.max_viscosity, self.max_stiffness), 1e-12)
-        return max(1, math.ceil(self.control_dt / min(dt_sound, dt_force, dt_visc) - 1e-9))
-
 
 
 @ti.data_oriented
@@ -207,7 +137,7 @@ class SPHSimulator2D(Scenes2D):
         self.vort_eps = ti.field(f32, shape=B)
         self.bcount = ti.field(ti.i32, shape=(B, Nb))  # boundary particles per ball
         self.s_count = ti.field(ti.i32, shape=B)  # boundary particles of the spoon
-        self._alloc_bodies()  # balls, spoon, per-scene bookkeeping (scene2d.Scenes2D)
+        self._alloc_bodies()  # balls, spoon, per-scene bookkeeping (scene2d.scenes.Scenes2D)
 
     @ti.kernel
     def _k_init_walls(self, pts: ti.types.ndarray(dtype=ti.f32, ndim=2), psi: ti.types.ndarray(dtype=ti.f32, ndim=1)):
@@ -238,29 +168,42 @@ class SPHSimulator2D(Scenes2D):
                     k = j // self.NBL
                     if self.live[b, slot] == 1:
                         c, s = ti.cos(self.btheta[b, k]), ti.sin(self.btheta[b, k])
-                        r = _rotate(self.local[b, slot], c, s)
+                        r = rotate2(self.local[b, slot], c, s)
                         self.pos[b, slot] = self.bx[b, k] + r
-                        self.vel[b, slot] = self.bv[b, k] + self.bomega[b, k] * _perp(r)
+                        self.vel[b, slot] = self.bv[b, k] + self.bomega[b, k] * perp(r)
                 elif self.live[b, slot] == 1:
                     pose = self.s_pose[b]
                     c, s = ti.cos(pose[2]), ti.sin(pose[2])
-                    pw = ti.Vector([pose[0], pose[1]]) + _rotate(self.local[b, slot], c, s)
+                    pw = ti.Vector([pose[0], pose[1]]) + rotate2(self.local[b, slot], c, s)
                     self.pos[b, slot] = pw
                     self.vel[b, slot] = self._spoon_point_velocity(b, pw)
-        for t in range(self.B * _SCENE_STRIDE):
-            if t % _SCENE_STRIDE != 0:
-                continue
-            b = t // _SCENE_STRIDE
-            if self.active[b] == 1:
-                self._sort_scene(b)
+        self._each_scene(self._sort_scene, True)
 
     @ti.kernel
     def _k_sort(self):
-        for t in range(self.B * _SCENE_STRIDE):
-            if t % _SCENE_STRIDE != 0:
+        self._each_scene(self._sort_scene, False)
+
+    @ti.func
+    def _each_scene(self, phase: ti.template(), live_only: ti.template()):
+        """``phase(b)`` for every scene (only the live ones when ``live_only``), one thread per scene."""
+        for t in range(self.B * SCENE_STRIDE):
+            if t % SCENE_STRIDE != 0:
                 continue
-            b = t // _SCENE_STRIDE
-            self._sort_scene(b)
+            b = t // SCENE_STRIDE
+            if ti.static(live_only):
+                if self.active[b] == 1:
+                    phase(b)
+            else:
+                phase(b)
+
+    @ti.func
+    def _row_entries(self, b, cy, x0, x1):
+        """[first, last) of the sorted entries in cells x0..x1 of cell row ``cy`` (empty off the grid)."""
+        first, last = 0, 0
+        if cy >= 0 and cy < self.nc:
+            row = cy * self.nc
+            first, last = self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]
+        return first, last
 
     @ti.func
     def _sort_scene(self, b):
@@ -303,26 +246,24 @@ class SPHSimulator2D(Scenes2D):
                 x0 = ti.max(ci[0] - 2, 0)
                 x1 = ti.min(ci[0] + 2, self.nc - 1)
                 for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
-                    cy = ci[1] + dj
-                    if cy >= 0 and cy < self.nc:
-                        row = cy * self.nc
-                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
-                            k = self.entries[b, e]
-                            d = xi - self.pos[b, k]
-                            r2 = d.norm_sqr()
-                            if r2 < supp2:
-                                r = ti.sqrt(r2)
-                                w = cubic_w(r, h)
-                                if k != i and cnt < MAX_NEIGHBOURS:
-                                    self.nbr[b, i, cnt] = k
-                                    cnt += 1
-                                if k < self.P:
-                                    rho += self.p_mass * w
-                                    if want_vort and r > 1e-9 * h:
-                                        grad = cubic_dw(r, h) / r * d
-                                        om += (self.p_mass / self.rho0) * _cross(grad, self.vel[b, k] - vi)
-                                else:
-                                    rho += self.psi[b, k] * w
+                    first, last = self._row_entries(b, ci[1] + dj, x0, x1)
+                    for e in range(first, last):
+                        k = self.entries[b, e]
+                        d = xi - self.pos[b, k]
+                        r2 = d.norm_sqr()
+                        if r2 < supp2:
+                            r = ti.sqrt(r2)
+                            w = cubic_w(r, h)
+                            if k != i and cnt < MAX_NEIGHBOURS:
+                                self.nbr[b, i, cnt] = k
+                                cnt += 1
+                            if k < self.P:
+                                rho += self.p_mass * w
+                                if want_vort and r > 1e-9 * h:
+                                    grad = cubic_dw(r, h) / r * d
+                                    om += (self.p_mass / self.rho0) * cross2(grad, self.vel[b, k] - vi)
+                            else:
+                                rho += self.psi[b, k] * w
                 self.rho[b, i] = rho
                 self.n_nbr[b, i] = cnt
                 ratio = ti.max(rho / self.rho0, 1.0)
@@ -390,28 +331,26 @@ class SPHSimulator2D(Scenes2D):
                 x0 = ti.max(ci[0] - 2, 0)
                 x1 = ti.min(ci[0] + 2, self.nc - 1)
                 for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
-                    cy = ci[1] + dj
-                    if cy >= 0 and cy < self.nc:
-                        row = cy * self.nc
-                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
-                            i = self.entries[b, e]
-                            if i < self.P:
-                                d = self.pos[b, i] - xb
-                                r2 = d.norm_sqr()
-                                if r2 < supp2 and r2 > 1e-12 * h * h:
-                                    r = ti.sqrt(r2)
-                                    grad = cubic_dw(r, h) / r * d
-                                    rhoi = self.rho[b, i]
-                                    visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
-                                    pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
-                                    f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
-                                    f -= m * nu8 * (psi / self.rho0) * visc * grad
+                    first, last = self._row_entries(b, ci[1] + dj, x0, x1)
+                    for e in range(first, last):
+                        i = self.entries[b, e]
+                        if i < self.P:
+                            d = self.pos[b, i] - xb
+                            r2 = d.norm_sqr()
+                            if r2 < supp2 and r2 > 1e-12 * h * h:
+                                r = ti.sqrt(r2)
+                                grad = cubic_dw(r, h) / r * d
+                                rhoi = self.rho[b, i]
+                                visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
+                                pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                                f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
+                                f -= m * nu8 * (psi / self.rho0) * visc * grad
                 self.force[b, slot] = f
         # bodies: one thread per scene
-        for t in range(self.B * _SCENE_STRIDE):
-            if t % _SCENE_STRIDE != 0:
+        for t in range(self.B * SCENE_STRIDE):
+            if t % SCENE_STRIDE != 0:
                 continue
-            b = t // _SCENE_STRIDE
+            b = t // SCENE_STRIDE
             if self.active[b] == 1:
                 self._bodies(b, dt)
 
@@ -427,7 +366,7 @@ class SPHSimulator2D(Scenes2D):
                 for j in range(self.bcount[b, k]):
                     fj = self.force[b, base + j]
                     f += fj
-                    tau += _cross(self.pos[b, base + j] - c, fj)
+                    tau += cross2(self.pos[b, base + j] - c, fj)
                 m = self.bmass[b, k]
                 r = self.br[b, k]
                 self.bimpulse[b, k] = self.bimpulse[b, k] + dt * f
@@ -441,7 +380,7 @@ class SPHSimulator2D(Scenes2D):
         for j in range(self.s_count[b]):
             fj = self.force[b, self.SP0 + j]
             fs += fj
-            ts += _cross(self.pos[b, self.SP0 + j] - o, fj)
+            ts += cross2(self.pos[b, self.SP0 + j] - o, fj)
         self.s_impulse[b] = self.s_impulse[b] + dt * ti.Vector([fs[0], fs[1], ts])
         self._spoon_kinematics(b, dt)
 
@@ -464,7 +403,7 @@ class SPHSimulator2D(Scenes2D):
                     if xn[a] > self.wall_hi:
                         xn[a] = self.wall_hi
                         v[a] = ti.min(v[a], 0.0)
-                ok = _is_finite(xn[0]) and _is_finite(xn[1]) and _is_finite(v[0]) and _is_finite(v[1])
+                ok = all_finite(xn) and all_finite(v)
                 if not ok:
                     self.diverged[b] = 1
                     xn = xp
@@ -476,12 +415,7 @@ class SPHSimulator2D(Scenes2D):
                 self.time[b] += dt
                 if self.diverged[b] != 0:
                     self.active[b] = 0
-        for t in range(self.B * _SCENE_STRIDE):
-            if t % _SCENE_STRIDE != 0:
-                continue
-            b = t // _SCENE_STRIDE
-            if self.active[b] == 1:
-                self._renumber(b)
+        self._each_scene(self._renumber, True)
 
     @ti.func
     def _renumber(self, b):
@@ -661,17 +595,15 @@ class SPHSimulator2D(Scenes2D):
                 x0 = ti.max(2 * i - 2, 0)
                 x1 = ti.min(2 * i + 1, self.nc - 1)
                 for dj in ti.static(range(-2, 2)):
-                    cy = 2 * j + dj
-                    if cy >= 0 and cy < self.nc:
-                        row = cy * self.nc
-                        for e in range(self.cell_start[b, row + x0], self.cell_start[b, row + x1 + 1]):
-                            k = self.entries[b, e]
-                            if k < self.P:
-                                r2 = (node - self.pos[b, k]).norm_sqr()
-                                if r2 < supp2:
-                                    w = cubic_w(ti.sqrt(r2), h) / self.rho[b, k]
-                                    num += w * self.vel[b, k]
-                                    den += w
+                    first, last = self._row_entries(b, 2 * j + dj, x0, x1)
+                    for e in range(first, last):
+                        k = self.entries[b, e]
+                        if k < self.P:
+                            r2 = (node - self.pos[b, k]).norm_sqr()
+                            if r2 < supp2:
+                                w = cubic_w(ti.sqrt(r2), h) / self.rho[b, k]
+                                num += w * self.vel[b, k]
+                                den += w
             v = ti.Vector([0.0, 0.0])
             if den > 0.0:
                 v = num / den

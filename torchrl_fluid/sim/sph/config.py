@@ -1,0 +1,75 @@
+"""What fixes a 2D SPH simulator's fields and kernels: the scene's settings plus SPH's own, and the paper's ranges."""
+
+import math
+from dataclasses import dataclass
+
+from ..core.checks import need
+from ..scene2d.config import Scene2DConfig
+from ..scene2d.params import VALID_RANGES
+
+# The paper's ranges for its SPH test scenes (Table 6).
+PAPER_SPH_RANGES = {"gravity": (30.0, 50.0), "density_ratio": (0.5, 1.0)}
+
+
+@dataclass
+class SPH2DConfig(Scene2DConfig):
+    """What fixes a 2D SPH simulator's fields and kernels (all else is per-scene, see SceneParams2D).
+
+    Attributes (beside :class:`~torchrl_fluid.sim.scene2d.config.Scene2DConfig`'s):
+        resolution: cells per side of the unit tank, as for MPM: the particle
+            spacing is ``1 / (2 resolution)`` (the same lattice, so the same
+            particle count, as MPM at this resolution), the smoothing length
+            one spacing, and the neighbour grid and ``grid_velocity`` have
+            ``resolution`` cells per side. 216 gives the paper's ~54K particles.
+        particles_per_cell: fixed at 2 (the kernel support is one cell).
+        cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(max_stiffness)``.
+        max_viscosity: the largest viscosity a scene may use; the substep
+            count is sized for it, as for ``max_stiffness`` and ``max_gravity``.
+        viscosity, vorticity: defaults for scenes whose SceneParams2D leave
+            ``viscosity`` / ``vorticity`` at None.
+        artificial_viscosity: alpha of the viscosity floor ``alpha h c / 8``
+            added to every scene's viscosity (keeps WCSPH stable at nu = 0).
+        boundary_layers: boundary-particle layers per surface.
+    """
+
+    cfl: float = 0.4
+    max_viscosity: float = 0.02
+    viscosity: float = 0.004
+    vorticity: float = 0.0
+    artificial_viscosity: float = 0.05
+    boundary_layers: int = 2
+
+    resolution_hint = "216 gives ~54K particles"
+
+    def validate(self) -> "SPH2DConfig":
+        super().validate()
+        need(self.particles_per_cell == 2, f"particles_per_cell must be 2 for SPH (kernel support = one cell); got {self.particles_per_cell!r}")
+        need(0.05 <= self.cfl <= 0.8, f"cfl must lie in [0.05, 0.8]; got {self.cfl}")
+        v_lo, v_hi = VALID_RANGES["viscosity"]
+        need(v_lo <= self.max_viscosity <= v_hi, f"max_viscosity must lie in [{v_lo}, {v_hi}]; got {self.max_viscosity}")
+        need(v_lo <= self.viscosity <= self.max_viscosity, f"viscosity must lie in [0, max_viscosity={self.max_viscosity}]; got {self.viscosity}")
+        o_lo, o_hi = VALID_RANGES["vorticity"]
+        need(o_lo <= self.vorticity <= o_hi, f"vorticity must lie in [{o_lo}, {o_hi}]; got {self.vorticity}")
+        need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
+        need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
+             f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
+        return self
+
+    @property
+    def spacing(self) -> float:
+        """Particle spacing = smoothing length h."""
+        return 1.0 / (self.resolution * self.particles_per_cell)
+
+    def effective_viscosity(self, viscosity: float, stiffness: float) -> float:
+        """nu + alpha h c / 8: the kinematic viscosity the kernels apply."""
+        return viscosity + self.artificial_viscosity * self.spacing * math.sqrt(stiffness) / 8.0
+
+    @property
+    def num_substeps(self) -> int:
+        """Substeps per control step: CFL (sound), force (gravity) and viscous limits at the config's maxima."""
+        h = self.spacing
+        c = math.sqrt(self.max_stiffness)
+        dt_sound = self.cfl * h / (c + self.reference_speed)
+        dt_force = 0.25 * math.sqrt(h / self.max_gravity)
+        dt_visc = 0.125 * h * h / max(self.effective_viscosity(self.max_viscosity, self.max_stiffness), 1e-12)
+        return max(1, math.ceil(self.control_dt / min(dt_sound, dt_force, dt_visc) - 1e-9))
