@@ -41,7 +41,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..sim.core.batching import check_command
+from ..sim.core.commands import check_command
 from ..sim.core.divergence import DIVERGENCE_REASONS
 from ..sim.core.observation import DEFAULT_OBSERVATION_GRID
 from ..sim.pool import SimulatorPool2D

@@ -18,7 +18,7 @@ import math
 import taichi as ti
 import torch
 
-from ..core.batching import checked_command
+from ..core.commands import checked_command
 from ..core.ti_math import bounded_motion
 
 

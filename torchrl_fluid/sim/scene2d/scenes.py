@@ -17,7 +17,8 @@ and kernels and fills in four hooks:
 import taichi as ti
 import torch
 
-from ..core.batching import BatchedScenes, check_command
+from ..core.batching import BatchedScenes
+from ..core.commands import check_command
 from . import layout as _layout
 from .config import Scene2DConfig
 from .params import SceneParams2D
