@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from ..sim.runtime import ensure_taichi
+from ..sim import ensure_taichi
 
 
 class FluidGymEnv(gym.Env):

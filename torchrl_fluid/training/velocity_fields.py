@@ -17,8 +17,7 @@ import math
 
 import torch
 
-from ..sim import MPM2DConfig, MPMSimulator2D, SceneParams2D
-from ..sim.observation import resample_velocity  # the env's resampling; not exported by torchrl_fluid.sim
+from ..sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, resample_velocity
 
 
 def simulator_velocity_fields(num_fields: int = 2000, resolution: int = 64, grid=(64, 64), batch_size: int = 8,
