@@ -21,7 +21,6 @@ SOURCE = REPO / PACKAGE
 DOC = REPO / "docs" / "architecture.md"
 ROOT = "root"
 #: Layers whose modules the doc describes by their parts rather than one by one.
-DESCRIBED_BY_PARTS = {"sim"}
 
 
 @dataclass(frozen=True)
@@ -159,8 +158,7 @@ def test_every_module_imports_only_what_its_layer_may(table):
 def test_every_module_is_named_in_the_architecture_doc():
     text = DOC.read_text()
     missing = [str(p.relative_to(SOURCE)) for p in _modules()
-               if p.name != "__init__.py" and p.relative_to(SOURCE).parts[0] not in DESCRIBED_BY_PARTS
-               and len(p.relative_to(SOURCE).parts) > 1 and f"`{p.relative_to(SOURCE).as_posix()}`" not in text]
+               if p.name != "__init__.py" and len(p.relative_to(SOURCE).parts) > 1 and f"`{p.relative_to(SOURCE).as_posix()}`" not in text]
     assert not missing, f"modules not named in docs/architecture.md: {missing}"
 
 
