@@ -1,12 +1,11 @@
 # Two commands do everything on a fresh machine (Python 3.10+):
 #   make demo   - install into .venv (first time) and run the main job
-#   make test   - install into .venv (first time) and run the test suite (without the slow physics checks)
-#   make test-all - the whole suite, slow checks included
+#   make test   - install into .venv (first time) and run the whole test suite on 2 workers
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all bench install clean
+.PHONY: demo test bench install clean
 
 $(STAMP): pyproject.toml requirements-lock.txt
 	python3 -m venv $(VENV)
@@ -22,9 +21,6 @@ demo: $(STAMP)
 	$(PY) recipes/scoop.py experiment=demo hydra.run.dir=demo_output
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
-
-test-all: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)

@@ -37,7 +37,6 @@ def test_gymnasium_reset_options_set_the_task():
     assert np.array_equal(obs["task"], task)
 
 
-@pytest.mark.slow
 def test_scripted_baseline_scoops_balls_over_the_protocol():
     env = make_env("Scoop2D", batch_size=4, seed=0, **SMALL)
     result = evaluate(env, ScriptedScoopPolicy.from_env(env), num_simulators=4, trials=1, seed=11, label="scripted")

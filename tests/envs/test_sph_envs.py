@@ -27,10 +27,16 @@ def test_targeted_scoop_on_sph_passes_check_env_specs():
     check_env_specs(env, seed=0, break_when_any_done="both")
 
 
-@pytest.mark.slow
 def test_sph_rewards_are_the_pure_function_and_scripted_scoop_lifts_a_ball():
-    # (the reward under another task is checked by replay on MPM; the function is solver-agnostic)
-    env = make_env("Scoop2D", batch_size=2, seed=0, obs_grid=(16, 16), distribution={"solvers": ("sph",), "resolutions": (64,)})
+    """The scripted scoop through the env on SPH: one scene at resolution 40, the SPH physics
+    tests' size (against 64: 0.39 of the particles, 0.63 of the substeps per control step).
+
+    The scoop needs about 90 control steps to gather, slide under and lift; in this scene (seed 5)
+    a ball is first in the spoon and clear of the water at step 87, and still is at step 100.
+    (The reward under another task is checked by replay on MPM; the function is solver-agnostic.)
+    """
+    env = make_env("Scoop2D", batch_size=1, seed=0, obs_grid=(16, 16),
+                   distribution={"solvers": ("sph",), "resolutions": (40,)})
     env.set_seed(5)
     policy = ScriptedScoopPolicy.from_env(env)
     td = env.reset()
@@ -44,8 +50,8 @@ def test_sph_rewards_are_the_pure_function_and_scripted_scoop_lifts_a_ball():
     rewards = roll["next", "reward"]
     assert torch.equal(env.reward_fn(roll["next"], roll["next", "task"]), rewards)
     assert (rewards > 0).any(), "the scripted scoop gets a ball into the spoon on SPH"
-    # a ball ends up carried clear of the water in at least one scene
+    # a ball ends up carried clear of the water
     balls = roll["next", "balls"][-1]
     radius = roll["next", "sim_params", "ball_radius"][-1]
     lifted = (roll["next", "in_spoon"][-1] & (balls[..., 1] - radius > level[:, None])).any(-1)
-    assert lifted.any()
+    assert lifted.all()

@@ -48,7 +48,6 @@ def _gain_return(agent, use_context, horizon=10):
     return float(roll["next", "reward"].sum(1).mean())
 
 
-@pytest.mark.slow
 def test_context_encoder_beats_plain_sac_on_hidden_dynamics():
     horizon, returns = 10, {}
     for use_context in (True, False):
@@ -70,7 +69,6 @@ def _goal_env(seed, batch_size=16, horizon=20):
                                        seed=seed), TaskReorder())
 
 
-@pytest.mark.slow
 def test_trajectory_her_learns_the_sparse_multi_goal_task_where_plain_replay_does_not():
     horizon, results = 20, {}
     for use_her in (True, False):

@@ -15,6 +15,7 @@ from torchrl_fluid.modules.pretrain import (
     pretrain_autoencoder,
     simulator_velocity_fields,
 )
+from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D
 
 
 def _convs(module, cls):
@@ -82,19 +83,62 @@ def test_env_generator_reads_any_env_with_a_velocity_key():
         env_velocity_fields(FieldEnv(), 5, key="vel")
 
 
-@pytest.mark.slow
-def test_pretrained_autoencoder_beats_the_zero_baseline_on_simulator_fields():
+@pytest.fixture
+def one_thread():
+    """One torch thread for the training below (bit-reproducible convolutions); restored after."""
+    n = torch.get_num_threads()
     torch.set_num_threads(1)
-    g = torch.Generator().manual_seed(0)
-    # a 64^2 MPM simulation, fields averaged onto a 16x16 observation grid (the Table 3 stack for it:
-    # conv_1-3 and conv_7, 16 -> 1), kept small so the test stays short
-    fields = simulator_velocity_fields(num_fields=160, resolution=64, grid=(16, 16), batch_size=8,
-                                       episode_steps=24, record_every=1, settle_steps=4, generator=g)
-    assert fields.shape == (160, 2, 16, 16)
-    assert (fields.abs() > 0).float().mean() > 0.1  # water moves: not an empty field
-    model, hist = pretrain_autoencoder(fields, VelocityAEConfig.table3((16, 16)), epochs=12, batch_size=8, lr=1e-3,
-                                       generator=g)
-    # held-out fields: the reconstruction error is well below predicting zero velocity
-    print(f"val MSE {hist['val_loss']:.4f} vs zero-field baseline {hist['val_zero_baseline']:.4f}")
-    assert hist["val_loss"] < 0.75 * hist["val_zero_baseline"]
-    assert hist["train_loss"][-1] < hist["train_loss"][0]
+    yield
+    torch.set_num_threads(n)
+
+
+def held_out_reconstruction(seed: int) -> dict:
+    """Pretrain on simulator fields of some scenes, reconstruct fields of scenes never trained on.
+
+    A 64^2 MPM simulation of 16 random scenes at a time (the paper's training ranges, uniform
+    random spoon accelerations), fields averaged onto a 16x16 grid: 2 x 16 x 16 = 512 numbers per
+    field, which the Table 3 stack for that grid (conv_1-3 and conv_7) maps to 64 features.
+    Training set: 384 fields, every other step of 4 episodes (64 scenes); held-out set: 96 fields
+    of one more episode of 16 other scenes, drawn from another generator. Every draw is seeded:
+    ball layouts and weights (global RNG, seeded first), scene parameters, commands, batch order.
+
+    Many scenes with few fields each, rather than few scenes recorded for long: trained on 32
+    scenes, the network fits them (half the zero-field error) but on some seeds not the
+    unseen ones (0.95 of it), while 64 scenes make the held-out error close to the training
+    error. The fit runs 8 epochs at Adam lr 1e-3, then 3 at 1e-4 that settle the loss (at 1e-3
+    alone the held-out error jumps by up to 0.3 from one epoch to the next).
+
+    Returns:
+        ``mse`` (held-out), ``zero`` (held-out MSE of predicting zero velocity), ``fields`` (the
+        training fields) and ``train_loss`` (per epoch, both stages).
+    """
+    torch.manual_seed(seed)
+    sim = MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=16, max_balls=6))
+    kw = dict(grid=(16, 16), episode_steps=16, record_every=2, settle_steps=4, simulator=sim)
+    train = simulator_velocity_fields(num_fields=384, generator=torch.Generator().manual_seed(seed), **kw)
+    held = simulator_velocity_fields(num_fields=96, generator=torch.Generator().manual_seed(1000 + seed), **kw)
+    order = torch.Generator().manual_seed(seed)
+    cfg = VelocityAEConfig.table3((16, 16))
+    model, hist = pretrain_autoencoder(train, cfg, epochs=8, batch_size=16, lr=1e-3, val_fraction=0.0,
+                                       generator=order)
+    model, tail = pretrain_autoencoder(train, model=model, epochs=3, batch_size=16, lr=1e-4, val_fraction=0.0,
+                                       generator=order)
+    with torch.no_grad():
+        mse = float((model(held) - held).pow(2).mean())
+    return {"mse": mse, "zero": float(held.pow(2).mean()), "fields": train,
+            "train_loss": hist["train_loss"] + tail["train_loss"]}
+
+
+def test_pretrained_autoencoder_reconstructs_unseen_scenes_better_than_predicting_zero(one_thread):
+    """Held-out MSE below 0.8 x the zero-velocity baseline (data and fit: held_out_reconstruction).
+
+    Measured ratios at seeds 0, 1, 2: 0.615, 0.629, 0.603, so the bound leaves a margin of at
+    least 0.17 at every seed tried. For scale: a 64-component PCA of such training fields gets
+    0.15 to 0.25 on unseen scenes (the fields are compressible), and a network that learned
+    nothing about them predicts zero (1.0).
+    """
+    run = held_out_reconstruction(seed=0)
+    assert run["fields"].shape == (384, 2, 16, 16)
+    assert (run["fields"].abs() > 0).float().mean() > 0.1  # water moves: not an empty field
+    assert run["mse"] < 0.8 * run["zero"], f"held-out MSE {run['mse']:.4f}, predicting zero {run['zero']:.4f}"
+    assert run["train_loss"][-1] < 0.8 * run["train_loss"][0]

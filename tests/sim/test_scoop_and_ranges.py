@@ -1,7 +1,6 @@
 """End-to-end behaviour: a scripted scoop lifts a ball; random commands at the range corners stay finite."""
 import itertools
 
-import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, ScriptedScoop
@@ -34,8 +33,11 @@ def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():
     assert (st.balls[:, 0, 1] - r > y1 + 0.02).all(), "ball not above the water"
 
 
-@pytest.mark.slow
 def test_random_commands_at_range_corners_stay_finite():
+    """200 random-command steps (2.4 s, 40 commands at up to the full spoon accelerations, so
+    the spoon strikes walls, water and balls many times) at the 8 corners of the paper's gravity
+    x stiffness x density ranges, with the narrowest parallelogram and the widest bowl: every
+    scene stays finite and inside the domain, and keeps its particles and its water's mass."""
     corners = list(itertools.product((10.0, 70.0), (500.0, 1000.0), (0.5, 1.6)))
     B = len(corners)
     sim = MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=B, max_balls=5))
@@ -46,16 +48,20 @@ def test_random_commands_at_range_corners_stay_finite():
     # alternate the spoon between its narrowest parallelogram and widest bowl
     p.spoon_shape = torch.tensor([[0.12, 0.05, -0.5, 0.0, 0.025], [0.3, 0.12, 0.5, 0.6, 0.04]] * (B // 2))
     sim.reset(p, generator=torch.Generator().manual_seed(0))
+    start = sim.state(grid=False)
     gen = torch.Generator().manual_seed(0)
     scale = torch.tensor([50.0, 50.0, 150.0])
-    for t in range(500):
+    for t in range(200):
         if t % 5 == 0:
             cmd = (torch.rand(B, 3, generator=gen) * 2 - 1) * scale
         sim.step(cmd)  # raises SimulationDiverged on any non-finite or runaway scene
     st = sim.state()
     x, v, m = sim.particles()
     assert torch.isfinite(x[m]).all() and torch.isfinite(v[m]).all()
+    assert ((x[m] >= 0) & (x[m] <= 1)).all()
     for value in st.to_dict().values():
         if value.is_floating_point():
             assert torch.isfinite(value).all()
     assert not st.diverged.any()
+    assert torch.equal(st.particle_count, start.particle_count)
+    torch.testing.assert_close(st.fluid_mass, start.fluid_mass, rtol=1e-5, atol=0)

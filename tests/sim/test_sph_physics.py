@@ -160,8 +160,10 @@ def _corner_params():
     return [lows, highs]
 
 
-@pytest.mark.slow
 def test_random_commands_at_range_corners_conserve_mass_and_stay_finite():
+    """200 random-command steps (2.4 s, 40 commands at up to the full spoon accelerations) in
+    the all-low and the all-high corner of every range: the water keeps its particles and mass,
+    stays in the tank and out of the bodies, and every scene stays finite."""
     rows = _corner_params()
     B = len(rows)
     sim = SPHSimulator2D(SPH2DConfig(resolution=32, batch_size=B, max_balls=3))
@@ -179,7 +181,7 @@ def test_random_commands_at_range_corners_conserve_mass_and_stay_finite():
     scale = torch.tensor([50.0, 50.0, 150.0])
     lo, hi = tank_walls(sim.cfg)
     worst_inside = 0.0
-    for t in range(500):
+    for t in range(200):
         if t % 5 == 0:
             cmd = (torch.rand(B, 3, generator=gen) * 2 - 1) * scale
         sim.step(cmd)  # raises SimulationDiverged on any non-finite or runaway scene

@@ -211,7 +211,6 @@ def test_commands_are_clipped_to_table10_bounds(scene_sim):
         sim.step(bad)
 
 
-@pytest.mark.slow
 def test_atomic_layout_agrees_with_owned(tank):
     atomic = MPMSimulator3D(tank_config(layout="atomic"))
     assert atomic.layout == "atomic" and tank.layout == "owned"

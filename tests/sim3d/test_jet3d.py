@@ -60,7 +60,6 @@ def test_jet_force_grows_with_flux_and_conserves_momentum(jet_sim):
     assert torch.allclose(impulse, ball_p[:, 1], rtol=0.02)
 
 
-@pytest.mark.slow
 def test_feedback_controller_holds_ball_300_steps(jet_sim):
     sim = jet_sim
     p = _scene(4)

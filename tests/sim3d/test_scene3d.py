@@ -95,7 +95,6 @@ def test_cuboid_bounces_the_balls_inside_it_and_can_be_removed(scene_sim):
     assert xs[-1, 1] > 1.2  # without the cuboid the ball flies on
 
 
-@pytest.mark.slow
 def test_1000_random_spout_steps_stay_finite_with_bounded_particles(scene_sim):
     sim = scene_sim
     g = torch.Generator().manual_seed(0)
