@@ -1,4 +1,4 @@
-"""Shared fixtures: one Taichi CPU runtime for the whole session."""
+"""Shared fixtures: one Taichi CPU runtime for the whole session, seeded generators, one torch thread."""
 import os
 
 import pytest
@@ -15,3 +15,12 @@ def pytest_configure(config):
 @pytest.fixture
 def gen():
     return torch.Generator().manual_seed(0)
+
+
+@pytest.fixture
+def one_thread():
+    """One torch thread for the test (bit-reproducible training runs); the count is restored after."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

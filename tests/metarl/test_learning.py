@@ -1,4 +1,4 @@
-"""Learning sanity checks, small enough for CI (fixed seeds, one thread).
+"""Learning sanity checks, small enough for CI (fixed seeds, one thread, about 30 s each on one core).
 
 1. Hidden-parameter env: the sign of the dynamics' gain is drawn per episode and never observed.
    A memoryless policy on x alone can at best stay put (return about -7.5 over 10 steps); with z
@@ -22,12 +22,7 @@ NETS = dict(actor_cells=[64, 64], critic_cells=[64, 64], encoder_cells=[64, 64],
             tau=0.02, kl_weight=0.01)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py: bit-reproducible training
 
 
 def _gain_return(agent, use_context, horizon=10):

@@ -83,15 +83,6 @@ def test_env_generator_reads_any_env_with_a_velocity_key():
         env_velocity_fields(FieldEnv(), 5, key="vel")
 
 
-@pytest.fixture
-def one_thread():
-    """One torch thread for the training below (bit-reproducible convolutions); restored after."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def held_out_reconstruction(seed: int) -> dict:
     """Pretrain on simulator fields of some scenes, reconstruct fields of scenes never trained on.
 
