@@ -46,7 +46,7 @@ def simulator_velocity_fields(num_fields: int = 2000, resolution: int = 64, grid
     out, have = [], 0
     while have < num_fields:
         sim.reset(SceneParams2D.sample(b, generator=generator, max_balls=sim.N, num_balls=min(num_balls, sim.N),
-                                       ranges=ranges))
+                                       ranges=ranges), generator=generator)  # layouts drawn from it too
         for t in range(episode_steps):
             cmd = lo + (hi - lo) * torch.rand(b, 3, generator=generator)
             sim.step(cmd)
