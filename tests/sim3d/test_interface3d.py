@@ -1,5 +1,5 @@
-"""Batched interface of the 3D simulator: shapes, determinism, partial resets, divergence, bad input
-(acceptance 6), command clipping, and the atomic layout against the owned one."""
+"""Batched interface of the 3D simulator: shapes, determinism, partial resets, divergence, bad input,
+command clipping, and the atomic layout against the owned one."""
 import math
 
 import pytest

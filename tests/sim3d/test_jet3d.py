@@ -1,4 +1,4 @@
-"""A vertical water jet under a ball: momentum balance, force against out-flux, a scripted hold (acceptance 3)."""
+"""A vertical water jet under a ball: momentum balance, force against out-flux, a scripted hold."""
 import math
 
 import pytest

@@ -1,5 +1,4 @@
-"""The benchmark scene at the smallest grid: note keys, strainer, cuboid, long random runs, rendering
-(acceptance 4 and 5)."""
+"""The benchmark scene at the smallest grid: note keys, strainer, cuboid, long random runs, rendering."""
 import math
 
 import pytest

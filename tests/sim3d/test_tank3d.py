@@ -1,4 +1,4 @@
-"""3D water in a closed tank: mass conservation, a tank at rest, Archimedes (acceptance 1 and 2)."""
+"""3D water in a closed tank: mass conservation, a tank at rest, Archimedes."""
 import torch
 
 from torchrl_fluid.sim import SceneParams3D
