@@ -106,8 +106,8 @@ class MusicRewardConfig:
     Attributes:
         window: dt, the half-width in seconds of the timing window
             [t* - dt, t* + dt]. The paper does not give it; 0.15 s is 25
-            control steps of 0.006 s, a quarter of the 0.6 s between the
-            notes of the shipped melodies.
+            control steps of 0.006 s, about a quarter of the 0.6-0.7 s between
+            the notes of the shipped melodies.
         arena_x, arena_z: the far ends of the scene along x and z that r_sep
             pushes the non-target balls to (default: the walls of the default
             1.6 x 0.96 x 0.64 box at 80 cells, 1.5 cells inside the domain).
