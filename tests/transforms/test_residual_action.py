@@ -206,30 +206,36 @@ def scripted_targets(env, seed: int) -> torch.Tensor:
     return policy.controller.target.clone()
 
 
-def _targeted_rollout(choice_mode: str, task: torch.Tensor, choice: float, steps: int = 12):
-    base = torchrl_fluid.make_env("TargetedScoop2D", batch_size=2, seed=11, num_bad=4, **SMALL)
+@pytest.fixture(scope="module")
+def targeted_base():
+    """One TargetedScoop2D env for the choice-mode rollouts (each reseeds it: same simulators, same start)."""
+    return torchrl_fluid.make_env("TargetedScoop2D", batch_size=2, seed=11, num_bad=4, **SMALL)
+
+
+def _targeted_rollout(base, choice_mode: str, task: torch.Tensor, choice: float, steps: int = 12):
+    base.set_seed(11)
     base.set_task(task)
     env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base, choice_mode=choice_mode), scale=0.3,
                                               choice_key="target_choice"))
     return env.rollout(steps, four(0.2, choice), break_when_any_done=False)
 
 
-def test_the_position_choice_is_blind_to_the_task_so_a_relabelled_trajectory_is_what_the_env_gives():
+def test_the_position_choice_is_blind_to_the_task_so_a_relabelled_trajectory_is_what_the_env_gives(targeted_base):
     # HER keeps a trajectory's actions and swaps its task; that is exact only if the same actions
     # under the other task give the same motion: with the position choice they do
     first, other = torch.tensor([1.0, 1, 0, 0, 0, 0]), torch.tensor([0.0, 0, 0, 0, 1, 1])
-    a = _targeted_rollout("position", first, 0.3)
-    b = _targeted_rollout("position", other, 0.3)
+    a = _targeted_rollout(targeted_base, "position", first, 0.3)
+    b = _targeted_rollout(targeted_base, "position", other, 0.3)
     assert not torch.equal(a["task"], b["task"])
     torch.testing.assert_close(a["next", "applied_action"], b["next", "applied_action"])
     torch.testing.assert_close(a["next", "spoon"], b["next", "spoon"])
     torch.testing.assert_close(a["next", "balls"], b["next", "balls"])
     # the aim point decides the motion: another aim moves the spoon elsewhere
-    c = _targeted_rollout("position", first, -0.8)
+    c = _targeted_rollout(targeted_base, "position", first, -0.8)
     assert (c["next", "spoon"][:, -1, 0] - a["next", "spoon"][:, -1, 0]).abs().max() > 0.02
     # the rank choice aims at the good balls, so the same actions move the spoon differently under another task
-    ranked_a = _targeted_rollout("rank", first, 0.3)
-    ranked_b = _targeted_rollout("rank", other, 0.3)
+    ranked_a = _targeted_rollout(targeted_base, "rank", first, 0.3)
+    ranked_b = _targeted_rollout(targeted_base, "rank", other, 0.3)
     assert not torch.allclose(ranked_a["next", "applied_action"], ranked_b["next", "applied_action"])
 
 
