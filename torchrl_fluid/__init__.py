@@ -6,7 +6,10 @@ first use.
 """
 __version__ = "0.1.0"
 
+#: The 2D benchmarks' gymnasium ids; GYM_IDS_3D the 3D ones; ALL_GYM_IDS both (all are registered).
 GYM_IDS = {"Scoop2D": "torchrl_fluid/Scoop2D-v0", "TargetedScoop2D": "torchrl_fluid/TargetedScoop2D-v0"}
+GYM_IDS_3D = {"Balance3D": "torchrl_fluid/Balance3D-v0"}
+ALL_GYM_IDS = {**GYM_IDS, **GYM_IDS_3D}
 
 
 def make_env(name: str, batch_size: int = 1, seed: int | None = None, **overrides):
@@ -21,7 +24,7 @@ def _register_gym_ids() -> None:
         import gymnasium
     except ImportError:  # gymnasium is a dependency; stay importable without it
         return
-    for name, gym_id in GYM_IDS.items():
+    for name, gym_id in ALL_GYM_IDS.items():
         if gym_id not in gymnasium.registry:
             gymnasium.register(id=gym_id, entry_point="torchrl_fluid.envs.gym:FluidGymEnv", kwargs={"name": name})
 

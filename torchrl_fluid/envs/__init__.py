@@ -1,13 +1,18 @@
 """TorchRL environments on the simulators of :mod:`torchrl_fluid.sim`.
 
-``make_env("Scoop2D" | "TargetedScoop2D", batch_size=B, seed=...)`` builds a
-benchmark; :mod:`.rewards` holds the pure reward functions, :mod:`.tasks` the
+``make_env("Scoop2D" | "TargetedScoop2D" | "Balance3D", batch_size=B, seed=...)``
+builds a benchmark; :mod:`.common` holds what the 2D (:mod:`.base`) and 3D
+(:mod:`.base3d`) env bases share; :mod:`.rewards` holds the pure reward functions, :mod:`.tasks` the
 task representation (ball rows ordered by their labels), :mod:`.distribution`
-the per-episode simulator draw, :mod:`.scripted` the hand-designed baseline
+the per-episode simulator draw (:mod:`.distribution3d` in 3D), :mod:`.scripted` the hand-designed baseline
 policy. The evaluation protocol over these envs is :mod:`torchrl_fluid.evaluation`.
 """
+from .balance import BALANCE_REWARD, Balance3D, BalanceRewardConfig, balance_reward
 from .base import FluidScoopEnv2D
+from .base3d import FluidSpoutEnv3D
+from .common import FluidEnvBase
 from .distribution import SimulatorDistribution
+from .distribution3d import SimulatorDistribution3D
 from .registry import ENVS, make_env
 from .rewards import SCOOP_REWARD, TARGETED_SCOOP_REWARD, ScoopRewardConfig, scoop_reward, targeted_scoop_reward
 from .scoop import Scoop2D, TargetedScoop2D
@@ -15,6 +20,8 @@ from .scripted import ScriptedScoopPolicy
 from .tasks import DEFAULT_BALL_KEYS, reorder_by_task, task_order
 
 __all__ = [
+    "FluidEnvBase", "FluidSpoutEnv3D", "SimulatorDistribution3D", "Balance3D", "BalanceRewardConfig",
+    "BALANCE_REWARD", "balance_reward",
     "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS",
     "ScoopRewardConfig", "SCOOP_REWARD", "TARGETED_SCOOP_REWARD", "scoop_reward", "targeted_scoop_reward",
     "ScriptedScoopPolicy", "DEFAULT_BALL_KEYS", "reorder_by_task", "task_order",

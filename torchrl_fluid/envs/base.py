@@ -1,4 +1,4 @@
-"""The shared base of the 2D scooping benchmarks: a batched TorchRL env over a simulator pool.
+"""The 2D scooping benchmarks' env: a batched TorchRL env over a 2D simulator pool.
 
 One env holds B scenes. Every episode draws its simulator (the paper's z:
 gravity, stiffness, density ratios, spoon shape, resolution, solver) from a
@@ -33,22 +33,23 @@ key                       shape               meaning
 """
 from __future__ import annotations
 
-import logging
 from typing import Callable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
 
-from ..sim import DEFAULT_OBSERVATION_GRID, DIVERGENCE_REASONS, SimState2D, SimulatorPool2D, check_command
+from ..sim import DEFAULT_OBSERVATION_GRID, SimState2D, SimulatorPool2D, check_command
+from .common import FluidEnvBase, check_batch_and_steps
 from .distribution import SimulatorDistribution
 
-logger = logging.getLogger("torchrl_fluid.envs")
 
-
-class FluidScoopEnv2D(EnvBase):
+class FluidScoopEnv2D(FluidEnvBase):
     """Batched 2D scooping env: water, balls and a spoon driven by accelerations.
+
+    Resets, seeding, the task's set/draw, steps, divergences and rendering are
+    :class:`~torchrl_fluid.envs.common.FluidEnvBase`'s; this class adds the 2D
+    specs, the spoon's action scaling and the observation.
 
     Args:
         batch_size: number of scenes B simulated together.
@@ -66,6 +67,9 @@ class FluidScoopEnv2D(EnvBase):
 
     #: The task's pure reward function ``reward_fn(next_td, task) -> (..., 1)``.
     reward_fn: Callable[[TensorDictBase, torch.Tensor | None], torch.Tensor]
+    #: The policy inputs the gymnasium face observes; what its action holds.
+    gym_keys = ("velocity", "spoon", "balls", "ball_mask", "in_spoon", "task")
+    action_doc = "spoon acceleration x, y, angle in [-1, 1]"
 
     def __init__(
         self,
@@ -79,32 +83,22 @@ class FluidScoopEnv2D(EnvBase):
         solver_kwargs: dict | None = None,
         device: str | torch.device = "cpu",
     ):
-        if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
-            raise ValueError(f"batch_size must be an int >= 1; got {batch_size!r}")
-        if not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(f"max_steps must be an int >= 1; got {max_steps!r}")
+        check_batch_and_steps(batch_size, max_steps)
         obs_grid = tuple(int(v) for v in obs_grid)
         if len(obs_grid) != 2 or min(obs_grid) < 4:
             raise ValueError(f"obs_grid must be two ints >= 4 (rows, columns); got {obs_grid}")
-        super().__init__(device=device, batch_size=torch.Size([batch_size]))
+        super().__init__(batch_size, max_steps=max_steps, seed=seed, device=device)
         self.distribution = SimulatorDistribution.from_config(distribution)
         self.num_balls = int(num_balls)
-        self.max_steps = max_steps
         self.obs_grid = obs_grid
         self.pool = SimulatorPool2D(self.distribution.variants, batch_size, self.num_balls,
                                     obs_grid=obs_grid, solver_kwargs=solver_kwargs)
         lo, hi = self.pool.acceleration_bounds
         self._accel_lo = torch.tensor(lo, dtype=torch.float32)
         self._accel_hi = torch.tensor(hi, dtype=torch.float32)
-        self._generator = torch.Generator()
-        self._generator.manual_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else int(seed))
-        self._fixed_task: torch.Tensor | None = None
-        self._next_simulators = None
         B, N = batch_size, self.num_balls
         self._task = torch.zeros(B, N)
-        self._step_count = torch.zeros(B, 1, dtype=torch.int64)
         self._sim_params = self._empty_sim_params()
-        self.divergences: list[dict] = []
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
@@ -152,17 +146,6 @@ class FluidScoopEnv2D(EnvBase):
             pool_box=torch.zeros(B, 4), batch_size=[B],
         )
 
-    def set_next_simulators(self, params, variant: torch.Tensor | None = None) -> None:
-        """Use these SceneParams2D (one per scene being reset) at the next reset instead of a draw.
-
-        ``variant`` indexes :attr:`distribution.variants` (default: the first).
-        The evaluation protocol uses it to replay the same unseen simulators.
-        """
-        variant = torch.zeros(params.n, dtype=torch.long) if variant is None else torch.as_tensor(variant).long().reshape(-1)
-        if variant.numel() != params.n:
-            raise ValueError(f"variant must have one entry per simulator ({params.n}); got {variant.numel()}")
-        self._next_simulators = (params, variant)
-
     # ------------------------------------------------------------------ tasks
     def draw_task(self, n: int, ball_mask: torch.Tensor) -> torch.Tensor:
         """(n, N) labels for new episodes; subclasses override (default: every ball good)."""
@@ -170,10 +153,7 @@ class FluidScoopEnv2D(EnvBase):
 
     def set_task(self, task: torch.Tensor | None) -> None:
         """Fix the task of every future episode: (N,) or (B, N) labels, 1 good 0 bad; None draws again."""
-        if task is None:
-            self._fixed_task = None
-            return
-        self._fixed_task = self._check_task(torch.as_tensor(task, dtype=torch.float32), self.batch_size[0])
+        super().set_task(task)
 
     def _check_task(self, task: torch.Tensor, n: int) -> torch.Tensor:
         N = self.num_balls
@@ -186,86 +166,33 @@ class FluidScoopEnv2D(EnvBase):
         self.validate_task(task)
         return task.clone()
 
-    def validate_task(self, task: torch.Tensor) -> None:
-        """Subclass hook: raise ValueError for tasks the benchmark does not allow."""
-
     # ------------------------------------------------------------------ reset
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        B = self.batch_size[0]
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(B).bool()
-        else:
-            mask = torch.ones(B, dtype=torch.bool)
-        ids = torch.nonzero(mask).flatten()
+    def _store_reset(self, ids: torch.Tensor, params, variant: torch.Tensor, tensordict: TensorDictBase | None) -> None:
+        """The reset scenes' task (drawn after their layout) and their drawn z in ``sim_params``."""
         n = int(ids.numel())
-        if n:
-            if self._next_simulators is not None:
-                params, variant = self._next_simulators
-                self._next_simulators = None
-                if params.n != n:
-                    raise ValueError(f"set_next_simulators gave {params.n} simulators but {n} scenes are being reset")
-            else:
-                params, variant = self.distribution.sample(n, self.num_balls, self.num_balls, generator=self._generator)
-            self.pool.reset(params, variant, env_ids=ids, generator=self._generator)
-            realised = self.pool.state(grid=False)
-            present = realised.ball_mask[ids]
-            user_task = tensordict.get("task", None) if tensordict is not None else None
-            if user_task is not None:
-                task = self._check_task(user_task.reshape(B, -1)[ids].float(), n)
-            elif self._fixed_task is not None:
-                task = self._fixed_task[ids]
-            else:
-                task = self.draw_task(n, present)
-            self._task[ids] = task * present
-            self._step_count[ids] = 0
-            sp = self._sim_params
-            sp["gravity"][ids] = params.gravity
-            sp["stiffness"][ids] = params.stiffness
-            sp["density_ratio"][ids] = params.density_ratio
-            sp["ball_radius"][ids] = params.ball_radius
-            sp["spoon_shape"][ids] = params.spoon_shape
-            sp["resolution"][ids] = self.pool.resolution()[ids]
-            solver_names = self.distribution.solvers
-            solver_idx = torch.tensor([solver_names.index(self.pool.variants[int(v)][0]) for v in variant], dtype=torch.int64)
-            sp["solver"][ids] = solver_idx
-            sp["pool_box"][ids] = self.pool.pool_box()[ids]
-        out = self._observation(self.pool.state(grid=True))
-        out.update(self.full_done_spec.zero())
-        return out
+        present = self.pool.state(grid=False).ball_mask[ids]
+        task = self._chosen_task(ids, tensordict, lambda: self.draw_task(n, present))
+        self._task[ids] = task * present
+        sp = self._sim_params
+        sp["gravity"][ids] = params.gravity
+        sp["stiffness"][ids] = params.stiffness
+        sp["density_ratio"][ids] = params.density_ratio
+        sp["ball_radius"][ids] = params.ball_radius
+        sp["spoon_shape"][ids] = params.spoon_shape
+        sp["resolution"][ids] = self.pool.resolution()[ids]
+        solver_names = self.distribution.solvers
+        solver_idx = torch.tensor([solver_names.index(self.pool.variants[int(v)][0]) for v in variant], dtype=torch.int64)
+        sp["solver"][ids] = solver_idx
+        sp["pool_box"][ids] = self.pool.pool_box()[ids]
 
     # ------------------------------------------------------------------- step
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = self._check_action(tensordict.get("action"))
-        command = self._accel_lo + (action + 1.0) * 0.5 * (self._accel_hi - self._accel_lo)
-        self.pool.step(command)
-        state = self.pool.state(grid=True)
-        self._step_count += 1
-        out = self._observation(state)
-        diverged = state.diverged.reshape(-1, 1)
-        if diverged.any():
-            self._log_divergence(torch.nonzero(diverged.flatten()).flatten().tolist())
-        reward = self.reward_fn(out, None)
-        truncated = (self._step_count >= self.max_steps) | diverged
-        terminated = torch.zeros_like(truncated)
-        out.set("reward", reward)
-        out.set("terminated", terminated)
-        out.set("truncated", truncated)
-        out.set("done", terminated | truncated)
-        return out
+    def _command(self, action) -> torch.Tensor:
+        action = self._check_action(action)
+        return self._accel_lo + (action + 1.0) * 0.5 * (self._accel_hi - self._accel_lo)
 
     def _check_action(self, action) -> torch.Tensor:
         return check_command(action, self.batch_size[0], ((-1.0,) * 3, (1.0,) * 3), what="action",
                              columns="[ax, ay, a_angle] in [-1, 1]")
-
-    def _log_divergence(self, scenes: list[int]) -> None:
-        for b in scenes:
-            sim = self.pool.simulator(b)
-            code = int(sim.diverged.to_torch()[b])
-            record = {"scene": b, "step": int(self._step_count[b]), "reason": DIVERGENCE_REASONS.get(code, "unknown"),
-                      "parameters": self.pool.scene_parameters(b)}
-            self.divergences.append(record)
-            logger.warning("scene %d diverged at step %d (%s); its episode ends (truncated). Parameters: %s",
-                           b, record["step"], record["reason"], record["parameters"])
 
     # ------------------------------------------------------------ observation
     def _observation(self, state: SimState2D) -> TensorDict:
@@ -287,20 +214,10 @@ class FluidScoopEnv2D(EnvBase):
         )
         return td
 
-    # ---------------------------------------------------------------- seeding
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_().item())
-        self._generator.manual_seed(int(seed))
-
     # -------------------------------------------------------------- rendering
     def render(self, scene: int = 0, size: int = 384):
         """An (H, W, 3) uint8 numpy frame of one scene (water, balls, spoon)."""
-        B = self.batch_size[0]
-        if not 0 <= int(scene) < B:
-            raise ValueError(f"scene must lie in [0, {B - 1}]; got {scene}")
-        frame = self.pool.render(int(scene), size=size)
-        return frame.cpu().numpy() if isinstance(frame, torch.Tensor) else frame
+        return super().render(scene, size=size)
 
     # ----------------------------------------------------------------- metric
     def scooped(self, td: TensorDictBase) -> torch.Tensor:
@@ -309,11 +226,3 @@ class FluidScoopEnv2D(EnvBase):
         radius = td.get(("sim_params", "ball_radius"))
         level = td.get(("sim_params", "pool_box"))[..., 3:4]
         return td.get("in_spoon") & td.get("ball_mask") & (balls[..., 1] - radius > level)
-
-    def episode_metric(self, td: TensorDictBase) -> torch.Tensor:
-        """(B,) the benchmark's score of a final state (subclasses define it)."""
-        raise NotImplementedError
-
-    @property
-    def metric_name(self) -> str:
-        raise NotImplementedError

@@ -1,15 +1,15 @@
-"""gymnasium faces of the 2D benchmarks: one scene, numpy in and out.
+"""gymnasium faces of the benchmarks: one scene, numpy in and out.
 
-Registered on ``import torchrl_fluid`` as ``torchrl_fluid/Scoop2D-v0`` and
-``torchrl_fluid/TargetedScoop2D-v0``::
+Registered on ``import torchrl_fluid`` as ``torchrl_fluid/Scoop2D-v0``,
+``torchrl_fluid/TargetedScoop2D-v0`` and ``torchrl_fluid/Balance3D-v0``::
 
     import gymnasium as gym, torchrl_fluid
     env = gym.make("torchrl_fluid/Scoop2D-v0", obs_grid=(64, 64))
     obs, info = env.reset(seed=0)
 
 Keyword arguments go to the TorchRL env (see :func:`torchrl_fluid.make_env`).
-The observation is a Dict of the env's policy inputs; the drawn simulator
-parameters are in ``info["sim_params"]``.
+The observation is a Dict of the env's policy inputs (its ``gym_keys``); the
+drawn simulator parameters are in ``info["sim_params"]``.
 """
 from __future__ import annotations
 
@@ -17,15 +17,32 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
+from torchrl.data import Binary, Bounded
 
 from ..sim import ensure_taichi
+
+
+def _space(spec) -> spaces.Space:
+    """The gymnasium space of one scene's entry of a TorchRL spec (batch dim dropped)."""
+    shape = tuple(spec.shape[1:])
+    if isinstance(spec, Binary):
+        return spaces.MultiBinary(list(shape))
+    if isinstance(spec, Bounded):
+        low, high = float(spec.space.low.min()), float(spec.space.high.max())
+        return spaces.Box(low, high, shape, np.float32)
+    return spaces.Box(-np.inf, np.inf, shape, np.float32)
 
 
 class FluidGymEnv(gym.Env):
     """A single-scene gymnasium.Env over a batched TorchRL benchmark env.
 
+    The observation is a Dict of the env's ``gym_keys`` (its policy inputs),
+    bool entries as int8 MultiBinary, the rest float32 Boxes; everything else
+    the env writes (its ``sim_params``, step count, divergence flag, ...) is
+    in ``info``.
+
     Args:
-        name: "Scoop2D" or "TargetedScoop2D".
+        name: a :func:`torchrl_fluid.make_env` name ("Scoop2D", "TargetedScoop2D", "Balance3D").
         render_mode: None or "rgb_array".
         **kwargs: options of :func:`torchrl_fluid.make_env`.
     """
@@ -40,33 +57,25 @@ class FluidGymEnv(gym.Env):
         ensure_taichi("cpu")
         self.render_mode = render_mode
         self.env = make_env(name, batch_size=1, **kwargs)
-        N = self.env.num_balls
-        H, W = self.env.obs_grid
-        self.observation_space = spaces.Dict({
-            "velocity": spaces.Box(-np.inf, np.inf, (2, H, W), np.float32),
-            "spoon": spaces.Box(-np.inf, np.inf, (6,), np.float32),
-            "balls": spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
-            "ball_mask": spaces.MultiBinary(N),
-            "in_spoon": spaces.MultiBinary(N),
-            "task": spaces.Box(0.0, 1.0, (N,), np.float32),
-        })
-        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        spec = self.env.observation_spec
+        self._keys = tuple(self.env.gym_keys)
+        self._binary = {k for k in self._keys if isinstance(spec[k], Binary)}
+        self.observation_space = spaces.Dict({k: _space(spec[k]) for k in self._keys})
+        self._action_shape = tuple(self.env.action_spec.shape[1:])
+        self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, np.float32)
         self._td = None
 
     def _obs(self, td) -> dict:
-        return {
-            "velocity": td["velocity"][0].numpy().astype(np.float32),
-            "spoon": td["spoon"][0].numpy().astype(np.float32),
-            "balls": td["balls"][0].numpy().astype(np.float32),
-            "ball_mask": td["ball_mask"][0].numpy().astype(np.int8),
-            "in_spoon": td["in_spoon"][0].numpy().astype(np.int8),
-            "task": td["task"][0].numpy().astype(np.float32),
-        }
+        return {k: td[k][0].numpy().astype(np.int8 if k in self._binary else np.float32) for k in self._keys}
 
     def _info(self, td) -> dict:
         sp = td["sim_params"][0]
-        info = {k: v.numpy() for k, v in sp.items()}
-        return {"sim_params": info, "step_count": int(td["step_count"][0, 0]), "diverged": bool(td["diverged"][0, 0])}
+        info = {"sim_params": {k: v.numpy() for k, v in sp.items()},
+                "step_count": int(td["step_count"][0, 0]), "diverged": bool(td["diverged"][0, 0])}
+        for key in self.env.observation_spec.keys():
+            if key not in info and key not in self._keys:
+                info[key] = td[key][0].numpy()
+        return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -78,7 +87,8 @@ class FluidGymEnv(gym.Env):
         if task is not None:
             from tensordict import TensorDict
 
-            td = self.env.reset(TensorDict(task=torch.as_tensor(np.asarray(task), dtype=torch.float32).reshape(1, -1), batch_size=[1]))
+            task = torch.as_tensor(np.asarray(task), dtype=torch.float32).reshape(1, -1)
+            td = self.env.reset(TensorDict({self.env.task_key: task}, batch_size=[1]))
         else:
             td = self.env.reset()
         self._td = td
@@ -88,10 +98,10 @@ class FluidGymEnv(gym.Env):
         if self._td is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float32)
-        if a.shape != (3,):
-            raise ValueError(f"action must have shape (3,) (spoon acceleration x, y, angle in [-1, 1]); got {a.shape}")
+        if a.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape} ({self.env.action_doc}); got {a.shape}")
         td = self._td.clone()
-        td.set("action", torch.from_numpy(a.copy()).reshape(1, 3))
+        td.set("action", torch.from_numpy(a.copy()).reshape(1, *self._action_shape))
         out = self.env.step(td).get("next")
         self._td = out
         reward = float(out["reward"][0, 0])

@@ -3,38 +3,51 @@ from __future__ import annotations
 
 import inspect
 
-from .base import FluidScoopEnv2D
+from .balance import Balance3D
+from .common import FluidEnvBase
 from .scoop import Scoop2D, TargetedScoop2D
 
-ENVS: dict[str, type] = {"Scoop2D": Scoop2D, "TargetedScoop2D": TargetedScoop2D}
+ENVS_2D: dict[str, type] = {"Scoop2D": Scoop2D, "TargetedScoop2D": TargetedScoop2D}
+ENVS_3D: dict[str, type] = {"Balance3D": Balance3D}
+ENVS: dict[str, type] = {**ENVS_2D, **ENVS_3D}
+
+#: Constructor arguments a benchmark fixes itself (not options).
+_NOT_OPTIONS = {TargetedScoop2D: {"num_balls"}, Balance3D: {"num_balls"}}
 
 
 def _valid_keys(cls) -> list[str]:
+    """The constructor arguments of ``cls`` and of its bases up to the shared env base."""
     keys = set()
-    for klass in (cls, FluidScoopEnv2D):
+    for klass in cls.__mro__:
+        if not (isinstance(klass, type) and issubclass(klass, FluidEnvBase)) or klass is FluidEnvBase:
+            continue
         keys |= {k for k, p in inspect.signature(klass.__init__).parameters.items()
                  if k not in ("self", "kwargs", "batch_size") and p.kind != p.VAR_KEYWORD}
-    keys.discard("num_balls") if cls is TargetedScoop2D else None
-    return sorted(keys)
+    return sorted(keys - _NOT_OPTIONS.get(cls, set()))
+
+
+def _valid_names() -> str:
+    return f"{sorted(ENVS_2D)} (2D), {sorted(ENVS_3D)} (3D)"
 
 
 def make_env(name: str, batch_size: int = 1, seed: int | None = None, **overrides):
     """Build the benchmark env ``name`` with ``batch_size`` scenes.
 
     Args:
-        name: one of :data:`ENVS` ("Scoop2D", "TargetedScoop2D").
+        name: one of :data:`ENVS` ("Scoop2D", "TargetedScoop2D"; "Balance3D").
         batch_size: scenes simulated together.
         seed: seeds the env's generator (simulator draws, layouts, tasks).
         **overrides: constructor arguments of the env class, e.g.
             ``distribution={"resolutions": (128, 160)}``, ``obs_grid=(64, 64)``,
-            ``num_bad=6``.
+            ``num_bad=6``; for a 3D env ``distribution={"resolutions": (80,)}``,
+            ``obs_grid=(20, 12, 8)``, ``cuboid_enabled=False``.
 
     Raises:
         ValueError: unknown name (lists the valid ones) or unknown override key
             (lists the valid keys).
     """
     if name not in ENVS:
-        raise ValueError(f"unknown env {name!r}; valid names: {sorted(ENVS)}")
+        raise ValueError(f"unknown env {name!r}; valid names: {_valid_names()}")
     cls = ENVS[name]
     valid = _valid_keys(cls)
     unknown = sorted(set(overrides) - set(valid))
