@@ -13,7 +13,7 @@ from .base3d import FluidSpoutEnv3D
 from .common import FluidEnvBase
 from .distribution import SimulatorDistribution
 from .distribution3d import SimulatorDistribution3D
-from .registry import ENVS, make_env
+from .registry import ALL_ENVS, ENVS, ENVS_3D, make_env
 from .rewards import SCOOP_REWARD, TARGETED_SCOOP_REWARD, ScoopRewardConfig, scoop_reward, targeted_scoop_reward
 from .scoop import Scoop2D, TargetedScoop2D
 from .scripted import ScriptedScoopPolicy
@@ -22,7 +22,7 @@ from .tasks import DEFAULT_BALL_KEYS, reorder_by_task, task_order
 __all__ = [
     "FluidEnvBase", "FluidSpoutEnv3D", "SimulatorDistribution3D", "Balance3D", "BalanceRewardConfig",
     "BALANCE_REWARD", "balance_reward",
-    "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS",
+    "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS", "ENVS_3D", "ALL_ENVS",
     "ScoopRewardConfig", "SCOOP_REWARD", "TARGETED_SCOOP_REWARD", "scoop_reward", "targeted_scoop_reward",
     "ScriptedScoopPolicy", "DEFAULT_BALL_KEYS", "reorder_by_task", "task_order",
 ]

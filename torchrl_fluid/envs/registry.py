@@ -7,9 +7,11 @@ from .balance import Balance3D
 from .common import FluidEnvBase
 from .scoop import Scoop2D, TargetedScoop2D
 
-ENVS_2D: dict[str, type] = {"Scoop2D": Scoop2D, "TargetedScoop2D": TargetedScoop2D}
+#: The 2D benchmarks (what the training configs choose from); ENVS_3D the 3D ones; ALL_ENVS both,
+#: all of which make_env builds.
+ENVS: dict[str, type] = {"Scoop2D": Scoop2D, "TargetedScoop2D": TargetedScoop2D}
 ENVS_3D: dict[str, type] = {"Balance3D": Balance3D}
-ENVS: dict[str, type] = {**ENVS_2D, **ENVS_3D}
+ALL_ENVS: dict[str, type] = {**ENVS, **ENVS_3D}
 
 #: Constructor arguments a benchmark fixes itself (not options).
 _NOT_OPTIONS = {TargetedScoop2D: {"num_balls"}, Balance3D: {"num_balls"}}
@@ -27,14 +29,14 @@ def _valid_keys(cls) -> list[str]:
 
 
 def _valid_names() -> str:
-    return f"{sorted(ENVS_2D)} (2D), {sorted(ENVS_3D)} (3D)"
+    return f"{sorted(ENVS)} (2D), {sorted(ENVS_3D)} (3D)"
 
 
 def make_env(name: str, batch_size: int = 1, seed: int | None = None, **overrides):
     """Build the benchmark env ``name`` with ``batch_size`` scenes.
 
     Args:
-        name: one of :data:`ENVS` ("Scoop2D", "TargetedScoop2D"; "Balance3D").
+        name: one of :data:`ALL_ENVS` ("Scoop2D", "TargetedScoop2D"; "Balance3D").
         batch_size: scenes simulated together.
         seed: seeds the env's generator (simulator draws, layouts, tasks).
         **overrides: constructor arguments of the env class, e.g.
@@ -46,9 +48,9 @@ def make_env(name: str, batch_size: int = 1, seed: int | None = None, **override
         ValueError: unknown name (lists the valid ones) or unknown override key
             (lists the valid keys).
     """
-    if name not in ENVS:
+    if name not in ALL_ENVS:
         raise ValueError(f"unknown env {name!r}; valid names: {_valid_names()}")
-    cls = ENVS[name]
+    cls = ALL_ENVS[name]
     valid = _valid_keys(cls)
     unknown = sorted(set(overrides) - set(valid))
     if unknown:
