@@ -6,7 +6,10 @@ first use.
 """
 __version__ = "0.1.0"
 
-GYM_IDS = {"Scoop2D": "torchrl_fluid/Scoop2D-v0", "TargetedScoop2D": "torchrl_fluid/TargetedScoop2D-v0"}
+#: The gymnasium ids of the benchmarks (all registered at import); GYM_IDS_2D, GYM_IDS_3D by dimension.
+GYM_IDS_2D = {"Scoop2D": "torchrl_fluid/Scoop2D-v0", "TargetedScoop2D": "torchrl_fluid/TargetedScoop2D-v0"}
+GYM_IDS_3D = {"Balance3D": "torchrl_fluid/Balance3D-v0"}
+GYM_IDS = {**GYM_IDS_2D, **GYM_IDS_3D}
 
 
 def make_env(name: str, batch_size: int = 1, seed: int | None = None, **overrides):

@@ -12,7 +12,7 @@ from torchrl_fluid.evaluation import comparison_table, evaluate, record_episode
 SMALL = dict(distribution={"resolutions": (64,)}, obs_grid=(16, 16))
 
 
-@pytest.mark.parametrize("gym_id", sorted(torchrl_fluid.GYM_IDS.values()))
+@pytest.mark.parametrize("gym_id", sorted(torchrl_fluid.GYM_IDS_2D.values()))
 def test_gymnasium_check_env(gym_id):
     env = gym.make(gym_id, max_steps=6, **SMALL)
     check_env(env.unwrapped, skip_render_check=True)

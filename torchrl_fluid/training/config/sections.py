@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from ...envs import ENVS, SimulatorDistribution
+from ...envs import ENVS_2D, SimulatorDistribution
 from ...envs.scripted import CHOICE_MODES
 from ..logger import BACKENDS, WANDB_MODES
 from .schema import option, section
@@ -67,7 +67,7 @@ class EnvConfig:
     ``distribution`` is checked as :class:`~torchrl_fluid.envs.SimulatorDistribution` checks it.
     """
 
-    name: str = option(choices=tuple(ENVS))
+    name: str = option(choices=tuple(ENVS_2D))  # the recipes train the 2D benchmarks
     max_steps: int | None = option(None, ge=1)
     obs_grid: tuple[int, int] | None = option(None, ge=4)
     num_balls: int | None = option(None, ge=1, le=16)
