@@ -82,7 +82,8 @@ def bench(name: str, B: int, resolution: int, steps: int, warmup: int) -> dict:
         "first_step_s": first,
         "particles_per_scene": particles,
     }
-    print(f"{name:<14s} B={B:<2d} env {out['env_steps_per_s']:7.2f} env-steps/s ({out['env_ms_per_step']:6.1f} ms/step)  "
+    print(f"{name:<14s} B={B:<2d} env {out['env_steps_per_s']:7.2f} env-steps/s "
+          f"({out['env_ms_per_step']:6.1f} ms/step)  "
           f"sim {out['sim_steps_per_s']:7.2f} steps/s ({out['sim_ms_per_step']:6.1f} ms/step)  "
           f"env overhead {100 * out['env_overhead_fraction']:5.2f}%  particles/scene {particles:.0f}  "
           f"(reset + first step {first:.1f} s)", flush=True)
@@ -98,7 +99,8 @@ def main() -> None:
     ap.add_argument("--resolution", type=int, default=80, help="cells along x (80 gives 80x48x32)")
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 4])
     ap.add_argument("--steps", type=int, default=10, help="timed sim/env step pairs per benchmark and batch size")
-    ap.add_argument("--warmup", type=int, default=200, help="env steps before timing (the jets fill: about 200 under random actions)")
+    ap.add_argument("--warmup", type=int, default=200,
+                    help="env steps before timing (under random actions the jets fill in about 200)")
     ap.add_argument("--threads", type=int, default=None,
                     help="Taichi CPU threads (default: all cores; one scene per thread)")
     ap.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads (resample, reward)")
