@@ -164,7 +164,7 @@ def test_bad_options_resolutions_and_tasks_raise_with_the_valid_values(env4):
         make_env("Balance3D", cuboid_enabled="no", **SMALL)
     with pytest.raises(ValueError, match=r"valid keys: \[.*'cuboid_enabled'.*\]"):
         make_env("Balance3D", num_bad=4)
-    with pytest.raises(ValueError, match=r"\['Balance3D'\] \(3D\)"):
+    with pytest.raises(ValueError, match=r"'Balance3D'.*\(3D\)"):
         make_env("Balance2D")
     with pytest.raises(ValueError, match=r"ball_target must have shape \(3, 3\) or \(4, 3, 3\)"):
         env4.set_task(torch.zeros(2, 3))
