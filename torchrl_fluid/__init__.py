@@ -8,7 +8,7 @@ __version__ = "0.1.0"
 
 #: The gymnasium ids of the benchmarks (all registered at import); GYM_IDS_2D, GYM_IDS_3D by dimension.
 GYM_IDS_2D = {"Scoop2D": "torchrl_fluid/Scoop2D-v0", "TargetedScoop2D": "torchrl_fluid/TargetedScoop2D-v0"}
-GYM_IDS_3D = {"Balance3D": "torchrl_fluid/Balance3D-v0"}
+GYM_IDS_3D = {"Balance3D": "torchrl_fluid/Balance3D-v0", "MusicPlayer3D": "torchrl_fluid/MusicPlayer3D-v0"}
 GYM_IDS = {**GYM_IDS_2D, **GYM_IDS_3D}
 
 

@@ -1,7 +1,8 @@
 """gymnasium faces of the benchmarks: one scene, numpy in and out.
 
 Registered on ``import torchrl_fluid`` as ``torchrl_fluid/Scoop2D-v0``,
-``torchrl_fluid/TargetedScoop2D-v0`` and ``torchrl_fluid/Balance3D-v0``::
+``torchrl_fluid/TargetedScoop2D-v0``, ``torchrl_fluid/Balance3D-v0`` and
+``torchrl_fluid/MusicPlayer3D-v0``::
 
     import gymnasium as gym, torchrl_fluid
     env = gym.make("torchrl_fluid/Scoop2D-v0", obs_grid=(64, 64))
@@ -42,7 +43,7 @@ class FluidGymEnv(gym.Env):
     in ``info``.
 
     Args:
-        name: a :func:`torchrl_fluid.make_env` name ("Scoop2D", "TargetedScoop2D", "Balance3D").
+        name: a :func:`torchrl_fluid.make_env` name ("Scoop2D", "TargetedScoop2D", "Balance3D", "MusicPlayer3D").
         render_mode: None or "rgb_array".
         **kwargs: options of :func:`torchrl_fluid.make_env`.
     """

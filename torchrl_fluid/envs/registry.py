@@ -5,16 +5,17 @@ import inspect
 
 from .balance import Balance3D
 from .common import FluidEnvBase
+from .music_player import MusicPlayer3D
 from .scoop import Scoop2D, TargetedScoop2D
 
 #: The benchmarks make_env builds, by name; ENVS_2D the 2D ones (what the training recipes train on
 #: today), ENVS_3D the 3D ones.
 ENVS_2D: dict[str, type] = {"Scoop2D": Scoop2D, "TargetedScoop2D": TargetedScoop2D}
-ENVS_3D: dict[str, type] = {"Balance3D": Balance3D}
+ENVS_3D: dict[str, type] = {"Balance3D": Balance3D, "MusicPlayer3D": MusicPlayer3D}
 ENVS: dict[str, type] = {**ENVS_2D, **ENVS_3D}
 
 #: Constructor arguments a benchmark fixes itself (not options).
-_NOT_OPTIONS = {TargetedScoop2D: {"num_balls"}, Balance3D: {"num_balls"}}
+_NOT_OPTIONS = {TargetedScoop2D: {"num_balls"}, Balance3D: {"num_balls"}, MusicPlayer3D: {"num_balls"}}
 
 
 def _valid_keys(cls) -> list[str]:
@@ -36,13 +37,14 @@ def make_env(name: str, batch_size: int = 1, seed: int | None = None, **override
     """Build the benchmark env ``name`` with ``batch_size`` scenes.
 
     Args:
-        name: one of :data:`ENVS` ("Scoop2D", "TargetedScoop2D"; "Balance3D").
+        name: one of :data:`ENVS` ("Scoop2D", "TargetedScoop2D"; "Balance3D", "MusicPlayer3D").
         batch_size: scenes simulated together.
         seed: seeds the env's generator (simulator draws, layouts, tasks).
         **overrides: constructor arguments of the env class, e.g.
             ``distribution={"resolutions": (128, 160)}``, ``obs_grid=(64, 64)``,
             ``num_bad=6``; for a 3D env ``distribution={"resolutions": (80,)}``,
-            ``obs_grid=(20, 12, 8)``, ``cuboid_enabled=False``.
+            ``obs_grid=(20, 12, 8)``, ``cuboid_enabled=False``; for MusicPlayer3D
+            ``script="twinkle"`` or ``melodies=[...]``.
 
     Raises:
         ValueError: unknown name (lists the valid ones) or unknown override key
