@@ -11,6 +11,7 @@ GYM_IDS_2D = {"Scoop2D": "torchrl_fluid/Scoop2D-v0", "TargetedScoop2D": "torchrl
 GYM_IDS_3D = {
     "Balance3D": "torchrl_fluid/Balance3D-v0",
     "Juggle3D": "torchrl_fluid/Juggle3D-v0",
+    "MusicPlayer3D": "torchrl_fluid/MusicPlayer3D-v0",
 }
 GYM_IDS = {**GYM_IDS_2D, **GYM_IDS_3D}
 
