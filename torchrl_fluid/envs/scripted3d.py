@@ -1,0 +1,220 @@
+"""Hand-designed feedback controllers of the 3D spout benchmarks, as TorchRL policy modules.
+
+Baselines, not solutions: each is a few lines of proportional-derivative
+(PD) feedback that a reader can check against the physics, batched over the
+env's scenes, pure torch and deterministic (no state between calls; what
+they need of time they read from the tensordict).
+
+The env's action is an *acceleration* of each spout's q = (x_X, x_Z, w_XY)
+(scaled to Table 10's bounds) and its out-flux, so every controller drives
+a spout to a reference pose with one PD law on the spout's own state
+(``spouts[..., 0:3]`` the pose, ``spouts[..., 3:6]`` its velocity)::
+
+    a = kp (q_ref - q) - kd q_dot             (m/s^2, rad/s^2), then / bound -> [-1, 1]
+
+with kp = 800 /s^2 and kd = 60 /s (about critically damped, settling in
+~0.1 s); the nozzle points up (w_ref = pi/2). What differs per benchmark is
+where each spout goes (q_ref) and how much water it sends (the flux):
+
+* :class:`ScriptedBalancePolicy` (Balance3D): each spout serves one ball of
+  its half of the region (the lowest-predicted one), stands under it and
+  holds it at its target height.
+* :class:`ScriptedJugglePolicy` (Juggle3D): the same, with the targets after
+  the swap; the swapped balls' horizontal set points move toward their new
+  x along a schedule.
+* :class:`ScriptedMusicPolicy` (MusicPlayer3D): one spout carries the
+  note's target ball under the key and launches it so it reaches the key
+  near the note's time; the other holds the rest low, away from the keys.
+
+:class:`ZeroFluxPolicy` is the do-nothing reference: spouts at rest, no water.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+#: Spout position PD gains (1/s^2, 1/s): about critically damped, ~0.1 s to settle.
+POSITION_GAINS = (800.0, 60.0)
+#: Spout angle PD gains toward pointing up (1/s^2, 1/s).
+ANGLE_GAINS = (400.0, 40.0)
+UP = math.pi / 2
+#: The controllers read only the observation, not the drawn gravity: their predictions use Earth's (m/s^2).
+NOMINAL_GRAVITY = 9.81
+
+
+def _check_batch(module, tensordict: TensorDictBase) -> int:
+    if tensordict.batch_dims != 1:
+        raise ValueError(f"{type(module).__name__} needs a tensordict with one batch dimension (scenes); "
+                         f"got batch size {tuple(tensordict.batch_size)}")
+    return int(tensordict.batch_size[0])
+
+
+class _SpoutController(TensorDictModuleBase):
+    """What every 3D controller shares: the env's bounds and the PD law from a reference pose to an action.
+
+    Args:
+        acceleration_bounds: ((lo_x, lo_z, lo_w), (hi_x, hi_z, hi_w)) of the env's
+            action scale (``env.pool.acceleration_bounds``).
+        position_bounds: ((x0, z0, w0), (x1, z1, w1)) the spouts may reach
+            (``env.pool.cfg.position_bounds``); references are clamped inside.
+        control_dt: seconds per control step (``env.pool.control_dt``).
+        nozzle_height: y of the nozzles (m).
+    """
+
+    out_keys = ["action"]
+
+    def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float,
+                 position_gains=POSITION_GAINS):
+        super().__init__()
+        self.position_gains = tuple(float(g) for g in position_gains)
+        lo, hi = (torch.tensor(b, dtype=torch.float32) for b in acceleration_bounds)
+        if lo.shape != (3,) or hi.shape != (3,) or not bool((hi > lo).all()):
+            raise ValueError(f"acceleration_bounds must be ((lo_x, lo_z, lo_w), (hi_x, hi_z, hi_w)) with hi > lo; "
+                             f"got {acceleration_bounds!r}")
+        plo, phi = (torch.tensor(b, dtype=torch.float32) for b in position_bounds)
+        if plo.shape != (3,) or phi.shape != (3,) or not bool((phi > plo).all()):
+            raise ValueError(f"position_bounds must be ((x0, z0, w0), (x1, z1, w1)) with x1 > x0 ...; got {position_bounds!r}")
+        if not control_dt > 0:
+            raise ValueError(f"control_dt must be > 0 seconds; got {control_dt!r}")
+        self.acc_lo, self.acc_hi = lo, hi
+        self.pos_lo, self.pos_hi = plo, phi
+        self.control_dt = float(control_dt)
+        self.nozzle_height = float(nozzle_height)
+
+    @classmethod
+    def from_env(cls, env, **kwargs):
+        """Read the bounds, the control step and the nozzle height from a 3D env (or one wrapped in transforms)."""
+        base = getattr(env, "base_env", env)
+        pool = base.pool
+        return cls(pool.acceleration_bounds, pool.cfg.position_bounds, pool.control_dt, pool.cfg.nozzle_height,
+                   **kwargs)
+
+    def spout_action(self, spouts: torch.Tensor, ref_xz: torch.Tensor, flux: torch.Tensor) -> torch.Tensor:
+        """(B, S * 4) action in [-1, 1]: PD of each spout toward (ref_x, ref_z, up), and its flux in [0, 1].
+
+        Args:
+            spouts: (B, S, 7) the observation (pose, velocity, flux).
+            ref_xz: (B, S, 2) reference nozzle positions (clamped to the bounds).
+            flux: (B, S) out-flux in [0, 1] (clamped).
+        """
+        kp, kd = self.position_gains
+        ka, kw = ANGLE_GAINS
+        ref = ref_xz.clamp(self.pos_lo[:2], self.pos_hi[:2])
+        acc_xz = kp * (ref - spouts[..., 0:2]) - kd * spouts[..., 3:5]
+        acc_w = ka * (UP - spouts[..., 2:3]) - kw * spouts[..., 5:6]
+        acc = torch.cat([acc_xz, acc_w], -1)
+        a = 2.0 * (acc - self.acc_lo) / (self.acc_hi - self.acc_lo) - 1.0
+        f = 2.0 * flux.clamp(0.0, 1.0)[..., None] - 1.0
+        return torch.cat([a.clamp(-1.0, 1.0), f], -1).reshape(spouts.shape[0], -1)
+
+
+class ZeroFluxPolicy(TensorDictModuleBase):
+    """The constant action of no control: zero spout accelerations and flux -1 (no water), whatever the input.
+
+    The reference a controller is paired with: what the balls do on their own.
+    """
+
+    in_keys = ["spouts"]
+    out_keys = ["action"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        spouts = tensordict.get("spouts")
+        B, S = spouts.shape[0], spouts.shape[1]
+        action = torch.zeros(B, S, 4, dtype=torch.float32, device=spouts.device)
+        action[..., 3] = -1.0
+        tensordict.set("action", action.reshape(B, S * 4))
+        return tensordict
+
+    @classmethod
+    def from_env(cls, env) -> "ZeroFluxPolicy":
+        return cls()
+
+
+class ScriptedBalancePolicy(_SpoutController):
+    """Balance3D's baseline: each spout holds the most urgent ball of its half of the region at its target height.
+
+    Per scene and control step:
+
+    1. **Assignment**: the region's x is split at the middle of the spouts'
+       range; spout 0 serves the left half, spout 1 the right. Each picks the
+       ball of its half that will be lowest ``horizon`` seconds ahead
+       (ballistic with Earth's g: y + v_y T - g T^2 / 2), the one whose need is most
+       urgent; a spout with an empty half takes the lowest ball the other
+       spout does not serve.
+    2. **Position**: the nozzle goes under the ball's position ``lead``
+       seconds ahead (x + v T, what the jet's water meets after its flight),
+       shifted by ``offset_gain`` times the ball's horizontal miss from its
+       target (at most ``max_offset``) to the far side, so the jet hits the
+       ball off centre and pushes it back toward its target.
+    3. **Flux** (PD on height): f = f0 + kp (y* - y) - kd v_y, clipped to
+       [0, 1], where y* is the ball's target height and f0 = ``hover_flux``
+       the flux that about balances its weight.
+
+    A spout serves one ball at a time and there are three balls, so the
+    third one falls unless a spout's switching between its two balls keeps
+    both up; the score counts the steps until the first ball leaves.
+
+    Args:
+        gains: (f0, kp, kd) of the flux law (1, 1/m, s/m).
+        horizon: seconds ahead of the urgency prediction.
+        lead: seconds ahead of the position prediction.
+        offset_gain, max_offset: the centring offset (1, m).
+        (the rest: see :class:`_SpoutController`).
+    """
+
+    in_keys = ["spouts", "balls", "ball_mask", "ball_target", "step_count"]
+
+    def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float, *,
+                 gains=(0.45, 4.0, 0.8), horizon: float = 0.2, lead: float = 0.1, offset_gain: float = 0.5,
+                 max_offset: float = 0.03, dwell: int = 5, position_gains=POSITION_GAINS):
+        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, position_gains)
+        self.dwell = int(dwell)
+        self.gains = tuple(float(g) for g in gains)
+        if len(self.gains) != 3 or min(self.gains) < 0:
+            raise ValueError(f"gains must be three numbers >= 0 (f0, kp, kd); got {gains!r}")
+        self.horizon, self.lead = float(horizon), float(lead)
+        self.offset_gain, self.max_offset = float(offset_gain), float(max_offset)
+
+    def assign(self, balls: torch.Tensor, mask: torch.Tensor, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 2) slot each spout serves at this step, and (B, 2) how many balls each spout shares its time between."""
+        B, N = mask.shape
+        S = 2
+        mid = 0.5 * float(self.pos_lo[0] + self.pos_hi[0])
+        left = balls[..., 0] < mid
+        members = torch.stack([left & mask, ~left & mask], 1)  # (B, S, N)
+        empty = ~members.any(-1, keepdim=True)
+        members = torch.where(empty, mask[:, None, :].expand(B, S, N), members)  # an idle spout helps the other half
+        count = members.sum(-1)  # (B, S)
+        order = balls[..., 0].masked_fill(~mask, float("inf")).argsort(-1)  # slots left to right
+        sorted_members = torch.gather(members, 2, order[:, None, :].expand(B, S, N))
+        rank = sorted_members.long().cumsum(-1) - 1
+        phase = (step.reshape(B, 1) // self.dwell + torch.arange(S)[None, :]) % count.clamp(min=1)
+        pick = (sorted_members & (rank == phase[..., None])).float().argmax(-1)  # (B, S) position in the order
+        chosen = torch.gather(order, 1, pick)
+        return chosen, count.clamp(min=1)
+
+    def hold(self, spouts, balls, chosen, share, target_xz, target_y):
+        """(B, S * 4) action: each spout under its chosen ball (centring offset), flux from its height error."""
+        B = balls.shape[0]
+        rows = torch.arange(B)[:, None]
+        ball = balls[rows, chosen]  # (B, S, 13)
+        pred = ball[..., [0, 2]] + self.lead * ball[..., [7, 9]]
+        offset = (self.offset_gain * (pred - target_xz)).clamp(-self.max_offset, self.max_offset)
+        f0, kp, kd = self.gains
+        flux = f0 * share + kp * (target_y - ball[..., 1]) - kd * ball[..., 8]
+        return self.spout_action(spouts, pred + offset, flux)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        _check_batch(self, tensordict)
+        balls = tensordict.get("balls").float()
+        mask = tensordict.get("ball_mask").bool()
+        target = tensordict.get("ball_target").float()
+        chosen, share = self.assign(balls, mask, tensordict.get("step_count"))
+        rows = torch.arange(balls.shape[0])[:, None]
+        t = target[rows, chosen]  # (B, S, 3)
+        tensordict.set("action", self.hold(tensordict.get("spouts").float(), balls, chosen, share, t[..., [0, 2]],
+                                           t[..., 1]))
+        return tensordict
