@@ -121,7 +121,9 @@ def test_record_episode_writes_an_mp4_of_the_falling_balls(env, tmp_path, monkey
 
 @pytest.mark.parametrize("name", sorted(set(ENVS_3D) - {"Balance3D"}))
 def test_record_episode_on_the_other_3d_benchmarks(name, tmp_path):
-    env = make_env(name, batch_size=1, seed=0, max_steps=3, **SMALL)
+    # the music player's scripts must fit the episode: a first note at 0 s whose 0.15 s window closes by step 30
+    steps, extra = (30, dict(note_start=0.0)) if name == "MusicPlayer3D" else (3, {})
+    env = make_env(name, batch_size=1, seed=0, max_steps=steps, **SMALL, **extra)
     gen = torch.Generator().manual_seed(0)
 
     def random_policy(td):
@@ -130,5 +132,5 @@ def test_record_episode_on_the_other_3d_benchmarks(name, tmp_path):
     path, rollout = record_episode(env, random_policy, tmp_path / f"{name}.mp4", size=64)
     with imageio.get_reader(path, format="FFMPEG") as reader:
         decoded = [np.asarray(f) for f in reader]
-    assert rollout.shape == (3, 1) and len(decoded) == 4
+    assert rollout.shape == (steps, 1) and len(decoded) == steps + 1
     assert decoded[0].shape == (38, 64, 3) and decoded[0].std() > 0

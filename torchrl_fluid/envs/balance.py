@@ -191,3 +191,7 @@ class Balance3D(FluidSpoutEnv3D):
     def episode_metric(self, td: TensorDictBase) -> torch.Tensor:
         """(B,) control steps balanced (Table 8's frames) in the tensordict's episode so far."""
         return td.get("frames_balanced").reshape(-1).float()
+
+    def metric_settled(self, td: TensorDictBase) -> torch.Tensor:
+        """(B,) bool: a ball has left the region (the count stopped below the step count), so the score is final."""
+        return (td.get("frames_balanced") < td.get("step_count")).reshape(-1)

@@ -222,6 +222,14 @@ class FluidEnvBase(EnvBase):
         """(B,) the benchmark's score of a final state (subclasses define it)."""
         raise NotImplementedError
 
+    def metric_settled(self, td: TensorDictBase) -> torch.Tensor:
+        """(B,) bool: scenes whose :meth:`episode_metric` can no longer change in this episode.
+
+        The protocol stops an episode batch early once every scene is settled
+        or done. Default: never settled (the metric is read at the episode's end).
+        """
+        return torch.zeros(self.batch_size[0], dtype=torch.bool)
+
     @property
     def metric_name(self) -> str:
         raise NotImplementedError

@@ -171,6 +171,16 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         self._source = self._script_source(*self._script_args)
         self._default_source = self._source
 
+    @property
+    def key_bottom(self) -> float:
+        """y (m) of the keys' bottom face: the height a ball must reach to play a note."""
+        return self._key_bottom
+
+    @property
+    def strainer_height(self) -> float:
+        """y (m) of the strainer that catches dropped balls."""
+        return self._strainer
+
     def _script_source(self, script, melodies=None, note_start=None, note_interval=None):
         """("random", start, (lo, hi)) or ("fixed", scripts): checked; ValueError naming what is valid."""
         valid = (f"valid: None or 'random' (random scripts), a MusicScript, a melody name {list(MELODIES)}, "
@@ -446,3 +456,7 @@ class MusicPlayer3D(FluidSpoutEnv3D):
     def episode_metric(self, td: TensorDictBase) -> torch.Tensor:
         """(B,) correct-hit rate of the tensordict's episode so far."""
         return td.get("hit_rate").reshape(-1).float()
+
+    def metric_settled(self, td: TensorDictBase) -> torch.Tensor:
+        """(B,) bool: the script is over (no note in force), so the hit rate is final."""
+        return (td.get("note_key") < 0).reshape(-1)

@@ -36,6 +36,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from .juggle_tasks import swap_slots
+
 #: Spout position PD gains (1/s^2, 1/s): about critically damped, ~0.1 s to settle.
 POSITION_GAINS = (800.0, 60.0)
 #: Spout angle PD gains toward pointing up (1/s^2, 1/s).
@@ -218,3 +220,141 @@ class ScriptedBalancePolicy(_SpoutController):
         tensordict.set("action", self.hold(tensordict.get("spouts").float(), balls, chosen, share, t[..., [0, 2]],
                                            t[..., 1]))
         return tensordict
+
+
+class ScriptedJugglePolicy(ScriptedBalancePolicy):
+    """Juggle3D's baseline: Balance3D's controller on targets that carry the two swapped balls past each other.
+
+    The third ball's target is its start target. The swapped pair's targets
+    move along a schedule: still for ``wait`` steps, then over ``travel``
+    steps each ball's target x goes linearly from its start target's x to
+    its partner's, while their z targets part by ``+- depth sin(pi s)`` (s
+    the fraction of the travel done), so the balls pass each other one
+    in front of the other instead of colliding; after the travel the
+    targets are the swapped ones (``swap_targets``) and the controller
+    balances there. Read from the tensordict: ``start_target``, ``swap``
+    (ranks; rank 0 the smallest start-target x) and ``step_count``.
+
+    Args:
+        wait, travel: control steps before the swap starts and that it lasts.
+        depth: half the z separation of the two balls mid-swap (m).
+        (the rest: see :class:`ScriptedBalancePolicy`).
+    """
+
+    in_keys = ["spouts", "balls", "ball_mask", "start_target", "swap", "step_count"]
+
+    def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float, *,
+                 wait: int = 20, travel: int = 120, depth: float = 0.1, **kwargs):
+        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, **kwargs)
+        if int(wait) < 0 or int(travel) < 1 or not depth >= 0:
+            raise ValueError(f"wait must be >= 0 steps, travel >= 1 step and depth >= 0 m; got {wait!r}, {travel!r}, "
+                             f"{depth!r}")
+        self.wait, self.travel, self.depth = int(wait), int(travel), float(depth)
+
+    def scheduled_targets(self, start: torch.Tensor, swap: torch.Tensor, step: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) targets at ``step``: the swapped pair part in z and exchange their x (see the class)."""
+        B = start.shape[0]
+        rows = torch.arange(B)
+        slots = swap_slots(start, swap)
+        a, b = slots[:, 0], slots[:, 1]
+        s = ((step.reshape(B).float() - self.wait) / self.travel).clamp(0.0, 1.0)
+        target = start.clone()
+        xa, xb = start[rows, a, 0], start[rows, b, 0]
+        target[rows, a, 0] = xa + s * (xb - xa)
+        target[rows, b, 0] = xb + s * (xa - xb)
+        dz = self.depth * torch.sin(math.pi * s)
+        target[rows, a, 2] = start[rows, a, 2] + dz
+        target[rows, b, 2] = start[rows, b, 2] - dz
+        return target
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        _check_batch(self, tensordict)
+        balls = tensordict.get("balls").float()
+        mask = tensordict.get("ball_mask").bool()
+        step = tensordict.get("step_count")
+        target = self.scheduled_targets(tensordict.get("start_target").float(), tensordict.get("swap").long(), step)
+        chosen, share = self.assign(balls, mask, step)
+        rows = torch.arange(balls.shape[0])[:, None]
+        t = target[rows, chosen]
+        tensordict.set("action", self.hold(tensordict.get("spouts").float(), balls, chosen, share, t[..., [0, 2]],
+                                           t[..., 1]))
+        return tensordict
+
+
+class ScriptedMusicPolicy(_SpoutController):
+    """MusicPlayer3D's baseline: the spout nearer the note's key carries the target ball there and launches it.
+
+    Per scene and control step, with i the note's target ball (``target_ball``),
+    x_k its key's x (``note_x``) and t* its time (``note_time``):
+
+    * The *carrier* (the spout nearer x_k) stands under ball i, offset by
+      ``offset_gain`` times the ball's x miss from x_k (at most
+      ``max_offset``) to the far side, so its jet pushes the ball toward the
+      key; it holds the ball at ``hold_height`` until ``lead`` seconds before
+      t*, then raises the height reference to the keys' bottom face: the
+      flux is f0 + kp (y_ref - y) - kd v_y, clipped to [0, 1].
+    * The other spout goes to its end of the range and sends no water: the
+      other balls drop onto the strainer, away from the keys.
+    * With no note in force (the script over) both spouts send no water.
+
+    Args:
+        key_height: y of the keys' bottom face (m; ``env.key_bottom``).
+        hold_height: y the target ball waits at (m).
+        lead: seconds before t* the launch begins.
+        gains: (f0, kp, kd) of the flux law.
+        offset_gain, max_offset: the push toward the key (1, m).
+        (the rest: see :class:`_SpoutController`).
+    """
+
+    in_keys = ["spouts", "balls", "ball_mask", "target_ball", "note_x", "note_time", "time"]
+
+    def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float, *,
+                 key_height: float, hold_height: float = 0.45, lead: float = 0.35, gains=(0.45, 4.0, 0.8),
+                 offset_gain: float = 0.5, max_offset: float = 0.04, position_gains=POSITION_GAINS):
+        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, position_gains)
+        if not key_height > hold_height > nozzle_height:
+            raise ValueError(f"need key_height > hold_height > nozzle_height (m); got {key_height!r}, "
+                             f"{hold_height!r}, {nozzle_height!r}")
+        self.key_height, self.hold_height, self.lead = float(key_height), float(hold_height), float(lead)
+        self.gains = tuple(float(g) for g in gains)
+        if len(self.gains) != 3 or min(self.gains) < 0:
+            raise ValueError(f"gains must be three numbers >= 0 (f0, kp, kd); got {gains!r}")
+        self.offset_gain, self.max_offset = float(offset_gain), float(max_offset)
+
+    @classmethod
+    def from_env(cls, env, **kwargs):
+        base = getattr(env, "base_env", env)
+        return super().from_env(env, key_height=float(base.key_bottom), **kwargs)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        _check_batch(self, tensordict)
+        spouts = tensordict.get("spouts").float()
+        balls = tensordict.get("balls").float()
+        B, S = spouts.shape[0], spouts.shape[1]
+        rows = torch.arange(B)
+        target = tensordict.get("target_ball").reshape(B).long()
+        active = target >= 0
+        key_x = tensordict.get("note_x").reshape(B).float()
+        ball = balls[rows, target.clamp(min=0)]  # (B, 13)
+        carrier = (spouts[..., 0] - key_x[:, None]).abs().argmin(-1)  # (B,)
+        pred = ball[:, [0, 2]] + 0.1 * ball[:, [7, 9]]
+        miss = pred[:, 0] - key_x
+        under = pred.clone()
+        under[:, 0] = under[:, 0] + (self.offset_gain * miss).clamp(-self.max_offset, self.max_offset)
+        launch = tensordict.get("time").reshape(B) >= tensordict.get("note_time").reshape(B) - self.lead
+        y_ref = torch.where(launch, torch.full_like(key_x, self.key_height), torch.full_like(key_x, self.hold_height))
+        f0, kp, kd = self.gains
+        flux_c = (f0 + kp * (y_ref - ball[:, 1]) - kd * ball[:, 8]) * active
+        # the idle spout parks at the end of the range away from the key
+        far = torch.where(key_x > 0.5 * float(self.pos_lo[0] + self.pos_hi[0]), self.pos_lo[0], self.pos_hi[0])
+        park = torch.stack([far, spouts[:, 0, 1] * 0 + 0.5 * float(self.pos_lo[1] + self.pos_hi[1])], -1)
+        is_carrier = torch.arange(S)[None, :] == carrier[:, None]  # (B, S)
+        ref = torch.where(is_carrier[..., None], under[:, None, :], park[:, None, :])
+        flux = torch.where(is_carrier, flux_c[:, None], torch.zeros(B, S))
+        tensordict.set("action", self.spout_action(spouts, ref, flux))
+        return tensordict
+
+
+#: The hand-designed controller of each 3D benchmark, by env class name.
+SCRIPTED_3D = {"Balance3D": ScriptedBalancePolicy, "Juggle3D": ScriptedJugglePolicy,
+               "MusicPlayer3D": ScriptedMusicPolicy}

@@ -7,7 +7,7 @@ benchmark's metric at the end of each episode: its mean over everything, the
 spread of the per-simulator means, and the per-simulator table
 (:class:`~torchrl_fluid.evaluation.EvaluationResult`).
 
-The env is any benchmark env of :mod:`torchrl_fluid.envs` (or one wrapped in
+The env is any benchmark env of :mod:`torchrl_fluid.envs`, 2D or 3D (or one wrapped in
 transforms): the protocol uses its ``distribution``, ``set_next_simulators``,
 ``set_seed``, ``max_steps``, ``episode_metric`` and ``metric_name``.
 """
@@ -16,6 +16,22 @@ from __future__ import annotations
 import torch
 
 from .statistics import EvaluationResult
+
+
+def simulator_row(dist, params, variant: torch.Tensor, s: int, num_balls: int) -> dict:
+    """The physical parameters of simulator ``s`` of a draw, as one row of the per-simulator table.
+
+    2D distributions name (solver, resolution) variants; 3D ones name
+    resolutions (solver "mpm3d") and draw a jet speed too.
+    """
+    v = dist.variants[int(variant[s])]
+    solver, res = v if isinstance(v, tuple) else ("mpm3d", v)
+    row = {"solver": solver, "resolution": res, "gravity": float(params.gravity[s]),
+           "stiffness": float(params.stiffness[s])}
+    if getattr(params, "jet_speed", None) is not None:
+        row["jet_speed"] = float(params.jet_speed[s])
+    row["density_ratio"] = [float(x) for x in params.density_ratio[s, :num_balls]]
+    return row
 
 
 def protocol_resets(env, num_simulators: int, trials: int, seed: int, simulators: list | None = None):
@@ -42,11 +58,7 @@ def _protocol_batches(env, num_simulators, trials, seed, simulators):
     params, variant = dist.sample(num_simulators, env.num_balls, env.num_balls, generator=gen)
     jobs = [(s, t) for s in range(num_simulators) for t in range(trials)]
     if simulators is not None:
-        for s in range(num_simulators):
-            solver, res = dist.variants[int(variant[s])]
-            simulators.append({"solver": solver, "resolution": res, "gravity": float(params.gravity[s]),
-                               "stiffness": float(params.stiffness[s]),
-                               "density_ratio": [float(x) for x in params.density_ratio[s, : env.num_balls]]})
+        simulators.extend(simulator_row(dist, params, variant, s, env.num_balls) for s in range(num_simulators))
     env.set_seed(int(seed) + 1)
     for start in range(0, len(jobs), B):
         batch = jobs[start:start + B]
@@ -65,6 +77,9 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
     times, every trial with a fresh layout (and task). The simulators are
     spread over the env's B scenes, B episodes at a time.
 
+    A batch stops early once every scene is done or its score is final
+    (``env.metric_settled``: e.g. Balance3D once a ball has left the region).
+
     Returns:
         An :class:`EvaluationResult` with the per-episode metric at each episode's last step.
     """
@@ -73,9 +88,13 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
     values = torch.zeros(num_simulators, trials)
     done = 0
     for batch, td in episodes:
+        settled = getattr(env, "metric_settled", None)
         for _ in range(env.max_steps):
             td = env.step(policy(td))
-            if bool(td.get(("next", "done")).all()):
+            over = td.get(("next", "done")).reshape(-1)
+            if settled is not None:
+                over = over | settled(td.get("next"))
+            if bool(over.all()):  # every score is final: the rest of the episode cannot change it
                 break
             td = td.get("next")
         metric = env.episode_metric(td.get("next"))

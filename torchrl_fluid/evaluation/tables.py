@@ -13,7 +13,7 @@ if TYPE_CHECKING:
     from .statistics import EvaluationResult
 
 #: Simulator parameters shown as columns of :func:`simulator_table`, when the result records them.
-SIMULATOR_COLUMNS = ("solver", "resolution", "gravity", "stiffness", "density_ratio")
+SIMULATOR_COLUMNS = ("solver", "resolution", "gravity", "stiffness", "jet_speed", "density_ratio")
 
 
 def _fmt(v) -> str:
