@@ -136,89 +136,100 @@ class ZeroFluxPolicy(TensorDictModuleBase):
 
 
 class ScriptedBalancePolicy(_SpoutController):
-    """Balance3D's baseline: each spout holds the most urgent ball of its half of the region at its target height.
+    """Balance3D's baseline: each spout keeps bouncing the balls of its half of the region up to their targets.
 
-    Per scene and control step:
+    Two spouts, three balls: a spout cannot hold two balls at once, so it
+    *bounces* them: it sends a ball up toward an apex above its target, and
+    while that ball is in flight it serves the other. Per scene and control
+    step:
 
-    1. **Assignment**: the region's x is split at the middle of the spouts'
-       range; spout 0 serves the left half, spout 1 the right. Each picks the
-       ball of its half that will be lowest ``horizon`` seconds ahead
-       (ballistic with Earth's g: y + v_y T - g T^2 / 2), the one whose need is most
-       urgent; a spout with an empty half takes the lowest ball the other
-       spout does not serve.
+    1. **Assignment** (stateless, from the observation): the region's x is
+       split at the middle of the spouts' range; spout 0 serves the left
+       half, spout 1 the right (a spout with an empty half helps with the
+       balls the other does not serve). Among its balls a spout picks the
+       most urgent, the one lowest ``horizon`` seconds ahead (ballistic with
+       Earth's g: y + v_y T - g T^2 / 2), plus ``hysteresis`` times its x
+       distance from the nozzle, so a spout finishes a launch rather than
+       swinging between two balls of about the same height.
     2. **Position**: the nozzle goes under the ball's position ``lead``
-       seconds ahead (x + v T, what the jet's water meets after its flight),
-       shifted by ``offset_gain`` times the ball's horizontal miss from its
-       target (at most ``max_offset``) to the far side, so the jet hits the
-       ball off centre and pushes it back toward its target.
-    3. **Flux** (PD on height): f = f0 + kp (y* - y) - kd v_y, clipped to
-       [0, 1], where y* is the ball's target height and f0 = ``hover_flux``
-       the flux that about balances its weight.
+       seconds ahead (x + v T), shifted by ``offset_gain`` times the ball's
+       horizontal miss from its target (at most ``max_offset``) to the far
+       side, so the jet hits the ball off centre and pushes it back.
+    3. **Flux** (velocity law toward an apex): the ball should rise at
+       v* = sqrt(2 g (y* + ``apex`` - y)) while below its apex, so
+       f = f0 + kv (v* - v_y) + kp (y* - y), clipped to [0, 1], where y* is
+       the ball's target height and f0 = ``hover_flux`` the flux that about
+       balances its weight.
 
-    A spout serves one ball at a time and there are three balls, so the
-    third one falls unless a spout's switching between its two balls keeps
-    both up; the score counts the steps until the first ball leaves.
+    The score counts the steps until the first ball leaves the region.
 
     Args:
-        gains: (f0, kp, kd) of the flux law (1, 1/m, s/m).
+        gains: (f0, kv, kp) of the flux law (1, s/m, 1/m).
+        apex: metres above the target the launched ball should reach.
         horizon: seconds ahead of the urgency prediction.
+        hysteresis: metres of predicted height per metre of nozzle-to-ball distance.
         lead: seconds ahead of the position prediction.
         offset_gain, max_offset: the centring offset (1, m).
         (the rest: see :class:`_SpoutController`).
     """
 
-    in_keys = ["spouts", "balls", "ball_mask", "ball_target", "step_count"]
+    in_keys = ["spouts", "balls", "ball_mask", "ball_target"]
 
     def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float, *,
-                 gains=(0.45, 4.0, 0.8), horizon: float = 0.2, lead: float = 0.1, offset_gain: float = 0.5,
-                 max_offset: float = 0.03, dwell: int = 5, position_gains=POSITION_GAINS):
+                 gains=(0.45, 0.6, 1.0), apex: float = 0.08, horizon: float = 0.25, hysteresis: float = 0.3,
+                 lead: float = 0.1, offset_gain: float = 0.5, max_offset: float = 0.03,
+                 position_gains=POSITION_GAINS):
         super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, position_gains)
-        self.dwell = int(dwell)
         self.gains = tuple(float(g) for g in gains)
         if len(self.gains) != 3 or min(self.gains) < 0:
-            raise ValueError(f"gains must be three numbers >= 0 (f0, kp, kd); got {gains!r}")
-        self.horizon, self.lead = float(horizon), float(lead)
+            raise ValueError(f"gains must be three numbers >= 0 (f0, kv, kp); got {gains!r}")
+        if not (apex >= 0 and horizon >= 0 and hysteresis >= 0 and lead >= 0):
+            raise ValueError(f"apex, horizon, hysteresis and lead must be >= 0; got {apex!r}, {horizon!r}, "
+                             f"{hysteresis!r}, {lead!r}")
+        self.apex, self.horizon, self.hysteresis, self.lead = float(apex), float(horizon), float(hysteresis), float(lead)
         self.offset_gain, self.max_offset = float(offset_gain), float(max_offset)
 
-    def assign(self, balls: torch.Tensor, mask: torch.Tensor, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, 2) slot each spout serves at this step, and (B, 2) how many balls each spout shares its time between."""
+    def assign(self, spouts: torch.Tensor, balls: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """(B, 2) slot each spout serves at this step (see the class)."""
         B, N = mask.shape
-        S = 2
+        S = spouts.shape[1]
         mid = 0.5 * float(self.pos_lo[0] + self.pos_hi[0])
         left = balls[..., 0] < mid
         members = torch.stack([left & mask, ~left & mask], 1)  # (B, S, N)
-        empty = ~members.any(-1, keepdim=True)
-        members = torch.where(empty, mask[:, None, :].expand(B, S, N), members)  # an idle spout helps the other half
-        count = members.sum(-1)  # (B, S)
-        order = balls[..., 0].masked_fill(~mask, float("inf")).argsort(-1)  # slots left to right
-        sorted_members = torch.gather(members, 2, order[:, None, :].expand(B, S, N))
-        rank = sorted_members.long().cumsum(-1) - 1
-        phase = (step.reshape(B, 1) // self.dwell + torch.arange(S)[None, :]) % count.clamp(min=1)
-        pick = (sorted_members & (rank == phase[..., None])).float().argmax(-1)  # (B, S) position in the order
-        chosen = torch.gather(order, 1, pick)
-        return chosen, count.clamp(min=1)
+        T = self.horizon
+        low = balls[..., 1] + balls[..., 8] * T - 0.5 * NOMINAL_GRAVITY * T * T  # (B, N) predicted height
+        score = low[:, None, :] + self.hysteresis * (spouts[..., 0:1] - balls[:, None, :, 0]).abs()  # (B, S, N)
+        chosen = score.masked_fill(~members, float("inf")).argmin(-1)  # (B, S)
+        empty = ~members.any(-1)  # (B, S)
+        for s in range(S):  # an idle spout takes the most urgent ball the other does not serve
+            other = chosen[:, 1 - s]
+            free = mask & (torch.arange(N)[None, :] != other[:, None])
+            free = torch.where(free.any(-1, keepdim=True), free, mask)
+            help_ = score[:, s].masked_fill(~free, float("inf")).argmin(-1)
+            chosen[:, s] = torch.where(empty[:, s], help_, chosen[:, s])
+        return chosen
 
-    def hold(self, spouts, balls, chosen, share, target_xz, target_y):
-        """(B, S * 4) action: each spout under its chosen ball (centring offset), flux from its height error."""
+    def hold(self, spouts, balls, chosen, target_xz, target_y):
+        """(B, S * 4) action: each spout under its chosen ball (centring offset), flux toward the ball's apex."""
         B = balls.shape[0]
         rows = torch.arange(B)[:, None]
         ball = balls[rows, chosen]  # (B, S, 13)
         pred = ball[..., [0, 2]] + self.lead * ball[..., [7, 9]]
         offset = (self.offset_gain * (pred - target_xz)).clamp(-self.max_offset, self.max_offset)
-        f0, kp, kd = self.gains
-        flux = f0 * share + kp * (target_y - ball[..., 1]) - kd * ball[..., 8]
+        f0, kv, kp = self.gains
+        rise = (2.0 * NOMINAL_GRAVITY * (target_y + self.apex - ball[..., 1]).clamp(min=0.0)).sqrt()
+        flux = f0 + kv * (rise - ball[..., 8]) + kp * (target_y - ball[..., 1])
         return self.spout_action(spouts, pred + offset, flux)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         _check_batch(self, tensordict)
+        spouts = tensordict.get("spouts").float()
         balls = tensordict.get("balls").float()
-        mask = tensordict.get("ball_mask").bool()
         target = tensordict.get("ball_target").float()
-        chosen, share = self.assign(balls, mask, tensordict.get("step_count"))
+        chosen = self.assign(spouts, balls, tensordict.get("ball_mask").bool())
         rows = torch.arange(balls.shape[0])[:, None]
         t = target[rows, chosen]  # (B, S, 3)
-        tensordict.set("action", self.hold(tensordict.get("spouts").float(), balls, chosen, share, t[..., [0, 2]],
-                                           t[..., 1]))
+        tensordict.set("action", self.hold(spouts, balls, chosen, t[..., [0, 2]], t[..., 1]))
         return tensordict
 
 
@@ -227,8 +238,8 @@ class ScriptedJugglePolicy(ScriptedBalancePolicy):
 
     The third ball's target is its start target. The swapped pair's targets
     move along a schedule: still for ``wait`` steps, then over ``travel``
-    steps each ball's target x goes linearly from its start target's x to
-    its partner's, while their z targets part by ``+- depth sin(pi s)`` (s
+    steps each ball's target goes linearly from its start target to its
+    partner's, while their z targets part by ``+- depth sin(pi s)`` (s
     the fraction of the travel done), so the balls pass each other one
     in front of the other instead of colliding; after the travel the
     targets are the swapped ones (``swap_targets``) and the controller
@@ -259,9 +270,9 @@ class ScriptedJugglePolicy(ScriptedBalancePolicy):
         a, b = slots[:, 0], slots[:, 1]
         s = ((step.reshape(B).float() - self.wait) / self.travel).clamp(0.0, 1.0)
         target = start.clone()
-        xa, xb = start[rows, a, 0], start[rows, b, 0]
-        target[rows, a, 0] = xa + s * (xb - xa)
-        target[rows, b, 0] = xb + s * (xa - xb)
+        pa, pb = start[rows, a], start[rows, b]
+        target[rows, a] = pa + s[:, None] * (pb - pa)
+        target[rows, b] = pb + s[:, None] * (pa - pb)
         dz = self.depth * torch.sin(math.pi * s)
         target[rows, a, 2] = start[rows, a, 2] + dz
         target[rows, b, 2] = start[rows, b, 2] - dz
@@ -269,15 +280,14 @@ class ScriptedJugglePolicy(ScriptedBalancePolicy):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         _check_batch(self, tensordict)
+        spouts = tensordict.get("spouts").float()
         balls = tensordict.get("balls").float()
-        mask = tensordict.get("ball_mask").bool()
         step = tensordict.get("step_count")
         target = self.scheduled_targets(tensordict.get("start_target").float(), tensordict.get("swap").long(), step)
-        chosen, share = self.assign(balls, mask, step)
+        chosen = self.assign(spouts, balls, tensordict.get("ball_mask").bool())
         rows = torch.arange(balls.shape[0])[:, None]
         t = target[rows, chosen]
-        tensordict.set("action", self.hold(tensordict.get("spouts").float(), balls, chosen, share, t[..., [0, 2]],
-                                           t[..., 1]))
+        tensordict.set("action", self.hold(spouts, balls, chosen, t[..., [0, 2]], t[..., 1]))
         return tensordict
 
 
