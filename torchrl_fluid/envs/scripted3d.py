@@ -12,19 +12,26 @@ a spout to a reference pose with one PD law on the spout's own state
 
     a = kp (q_ref - q) - kd q_dot             (m/s^2, rad/s^2), then / bound -> [-1, 1]
 
-with kp = 800 /s^2 and kd = 60 /s (about critically damped, settling in
-~0.1 s); the nozzle points up (w_ref = pi/2). What differs per benchmark is
-where each spout goes (q_ref) and how much water it sends (the flux):
+with kp = 20000 /s^2 and kd = 283 /s (critically damped; the acceleration
+bounds saturate on any move of more than a few centimetres, since catching a
+falling ball is a race: gentler gains of 800 and 60 balanced Balance3D's
+balls for 57 frames instead of 95 on the same 8 simulators).
 
-* :class:`ScriptedBalancePolicy` (Balance3D): each spout serves one ball of
-  its half of the region (the lowest-predicted one), stands under it and
-  holds it at its target height.
-* :class:`ScriptedJugglePolicy` (Juggle3D): the same, with the targets after
-  the swap; the swapped balls' horizontal set points move toward their new
-  x along a schedule.
-* :class:`ScriptedMusicPolicy` (MusicPlayer3D): one spout carries the
-  note's target ball under the key and launches it so it reaches the key
-  near the note's time; the other holds the rest low, away from the keys.
+What they share is how a jet moves a ball sideways: a controller aims its
+jet a little way from the ball toward where the ball should go, damped by
+the ball's velocity
+(:meth:`_SpoutController.steer`); where that aim lies beyond the nozzles'
+x range (the outer note keys), the nozzle tilts toward it. What differs per
+benchmark is which ball each spout serves, where it should go and how much
+water it gets:
+
+* :class:`ScriptedBalancePolicy` (Balance3D): each spout serves the most
+  urgent ball of its half of the region and bounces it up toward its target.
+* :class:`ScriptedJugglePolicy` (Juggle3D): the same, with targets that carry
+  the swapped pair past each other.
+* :class:`ScriptedMusicPolicy` (MusicPlayer3D): the spout nearer the note's
+  key carries the note's target ball under the key and launches it toward
+  the keys just before the note's time; the other sends no water.
 
 :class:`ZeroFluxPolicy` is the do-nothing reference: spouts at rest, no water.
 """
@@ -38,8 +45,9 @@ from tensordict.nn import TensorDictModuleBase
 
 from .juggle_tasks import swap_slots
 
-#: Spout position PD gains (1/s^2, 1/s): about critically damped, ~0.1 s to settle.
-POSITION_GAINS = (800.0, 60.0)
+#: Spout position PD gains (1/s^2, 1/s): critically damped, stiff enough that the acceleration bounds saturate
+#: on any move of more than a few centimetres (a catch is a race), ~0.03 s to settle.
+POSITION_GAINS = (20000.0, 283.0)
 #: Spout angle PD gains toward pointing up (1/s^2, 1/s).
 ANGLE_GAINS = (400.0, 40.0)
 UP = math.pi / 2
@@ -64,13 +72,22 @@ class _SpoutController(TensorDictModuleBase):
             (``env.pool.cfg.position_bounds``); references are clamped inside.
         control_dt: seconds per control step (``env.pool.control_dt``).
         nozzle_height: y of the nozzles (m).
+        position_gains: (kp, kd) of the spouts' PD law (1/s^2, 1/s).
+        steer_gain, steer_damping, max_offset: how far from the ball a jet is
+            aimed to move it (1, s, m): see :meth:`steer`.
     """
 
     out_keys = ["action"]
 
     def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float,
-                 position_gains=POSITION_GAINS):
+                 position_gains=POSITION_GAINS, steer_gain: float = 0.5, steer_damping: float = 0.05,
+                 max_offset: float = 0.04):
         super().__init__()
+        if not (steer_gain >= 0 and steer_damping >= 0 and max_offset >= 0):
+            raise ValueError(f"steer_gain, steer_damping and max_offset must be >= 0; got {steer_gain!r}, "
+                             f"{steer_damping!r}, {max_offset!r}")
+        self.steer_gain, self.steer_damping = float(steer_gain), float(steer_damping)
+        self.max_offset = float(max_offset)
         self.position_gains = tuple(float(g) for g in position_gains)
         lo, hi = (torch.tensor(b, dtype=torch.float32) for b in acceleration_bounds)
         if lo.shape != (3,) or hi.shape != (3,) or not bool((hi > lo).all()):
@@ -78,7 +95,8 @@ class _SpoutController(TensorDictModuleBase):
                              f"got {acceleration_bounds!r}")
         plo, phi = (torch.tensor(b, dtype=torch.float32) for b in position_bounds)
         if plo.shape != (3,) or phi.shape != (3,) or not bool((phi > plo).all()):
-            raise ValueError(f"position_bounds must be ((x0, z0, w0), (x1, z1, w1)) with x1 > x0 ...; got {position_bounds!r}")
+            raise ValueError(f"position_bounds must be ((x0, z0, w0), (x1, z1, w1)) with x1 > x0, z1 > z0 and "
+                             f"w1 > w0; got {position_bounds!r}")
         if not control_dt > 0:
             raise ValueError(f"control_dt must be > 0 seconds; got {control_dt!r}")
         self.acc_lo, self.acc_hi = lo, hi
@@ -94,19 +112,47 @@ class _SpoutController(TensorDictModuleBase):
         return cls(pool.acceleration_bounds, pool.cfg.position_bounds, pool.control_dt, pool.cfg.nozzle_height,
                    **kwargs)
 
-    def spout_action(self, spouts: torch.Tensor, ref_xz: torch.Tensor, flux: torch.Tensor) -> torch.Tensor:
-        """(B, S * 4) action in [-1, 1]: PD of each spout toward (ref_x, ref_z, up), and its flux in [0, 1].
+    def steer(self, ball: torch.Tensor, goal_xz: torch.Tensor, height: torch.Tensor | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Where to aim a jet so the ball drifts toward ``goal_xz``: (nozzle x-z (..., 2), nozzle angle (...)).
+
+        The aim point is the ball's position plus ``steer_gain`` times its miss
+        from the goal, less ``steer_damping`` times its velocity, at most
+        ``max_offset`` from the ball. The
+        nozzle stands under the aim point, clamped to its range; where the
+        aim lies outside the x range, the nozzle tilts so its jet passes
+        through the aim point at the ball's height (``height`` above the
+        nozzle), within the angle bounds.
+
+        Args:
+            ball: (..., 13) rows of ``"balls"``.
+            goal_xz: (..., 2) where the ball should go.
+            height: (...) the ball's height above the nozzles (default: from ``ball``).
+        """
+        pos, vel = ball[..., [0, 2]], ball[..., [7, 9]]
+        shift = (self.steer_gain * (goal_xz - pos) - self.steer_damping * vel).clamp(-self.max_offset, self.max_offset)
+        aim = pos + shift
+        nozzle = aim.clamp(self.pos_lo[:2], self.pos_hi[:2])
+        h = (ball[..., 1] - self.nozzle_height).clamp(min=0.05) if height is None else height
+        angle = torch.atan2(h, aim[..., 0] - nozzle[..., 0]).clamp(float(self.pos_lo[2]), float(self.pos_hi[2]))
+        return nozzle, angle
+
+    def spout_action(self, spouts: torch.Tensor, ref_xz: torch.Tensor, flux: torch.Tensor,
+                     ref_angle: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, S * 4) action in [-1, 1]: PD of each spout toward (ref_x, ref_z, ref_angle), and its flux in [0, 1].
 
         Args:
             spouts: (B, S, 7) the observation (pose, velocity, flux).
             ref_xz: (B, S, 2) reference nozzle positions (clamped to the bounds).
             flux: (B, S) out-flux in [0, 1] (clamped).
+            ref_angle: (B, S) nozzle angles w_XY (default: pointing up, pi / 2).
         """
         kp, kd = self.position_gains
         ka, kw = ANGLE_GAINS
         ref = ref_xz.clamp(self.pos_lo[:2], self.pos_hi[:2])
+        w = torch.full_like(spouts[..., 2], UP) if ref_angle is None else ref_angle
         acc_xz = kp * (ref - spouts[..., 0:2]) - kd * spouts[..., 3:5]
-        acc_w = ka * (UP - spouts[..., 2:3]) - kw * spouts[..., 5:6]
+        acc_w = ka * (w[..., None] - spouts[..., 2:3]) - kw * spouts[..., 5:6]
         acc = torch.cat([acc_xz, acc_w], -1)
         a = 2.0 * (acc - self.acc_lo) / (self.acc_hi - self.acc_lo) - 1.0
         f = 2.0 * flux.clamp(0.0, 1.0)[..., None] - 1.0
@@ -151,15 +197,12 @@ class ScriptedBalancePolicy(_SpoutController):
        Earth's g: y + v_y T - g T^2 / 2), plus ``hysteresis`` times its x
        distance from the nozzle, so a spout finishes a launch rather than
        swinging between two balls of about the same height.
-    2. **Position**: the nozzle goes under the ball's position ``lead``
-       seconds ahead (x + v T), shifted by ``offset_gain`` times the ball's
-       horizontal miss from its target (at most ``max_offset``) to the far
-       side, so the jet hits the ball off centre and pushes it back.
+    2. **Position**: the jet is aimed to steer the ball toward its target's
+       x-z (:meth:`~_SpoutController.steer`).
     3. **Flux** (velocity law toward an apex): the ball should rise at
        v* = sqrt(2 g (y* + ``apex`` - y)) while below its apex, so
        f = f0 + kv (v* - v_y) + kp (y* - y), clipped to [0, 1], where y* is
-       the ball's target height and f0 = ``hover_flux`` the flux that about
-       balances its weight.
+       the ball's target height.
 
     The score counts the steps until the first ball leaves the region.
 
@@ -168,8 +211,6 @@ class ScriptedBalancePolicy(_SpoutController):
         apex: metres above the target the launched ball should reach.
         horizon: seconds ahead of the urgency prediction.
         hysteresis: metres of predicted height per metre of nozzle-to-ball distance.
-        lead: seconds ahead of the position prediction.
-        offset_gain, max_offset: the centring offset (1, m).
         (the rest: see :class:`_SpoutController`).
     """
 
@@ -177,17 +218,14 @@ class ScriptedBalancePolicy(_SpoutController):
 
     def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float, *,
                  gains=(0.45, 0.6, 1.0), apex: float = 0.08, horizon: float = 0.25, hysteresis: float = 0.3,
-                 lead: float = 0.1, offset_gain: float = 0.5, max_offset: float = 0.03,
-                 position_gains=POSITION_GAINS):
-        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, position_gains)
+                 **kwargs):
+        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, **kwargs)
         self.gains = tuple(float(g) for g in gains)
         if len(self.gains) != 3 or min(self.gains) < 0:
             raise ValueError(f"gains must be three numbers >= 0 (f0, kv, kp); got {gains!r}")
-        if not (apex >= 0 and horizon >= 0 and hysteresis >= 0 and lead >= 0):
-            raise ValueError(f"apex, horizon, hysteresis and lead must be >= 0; got {apex!r}, {horizon!r}, "
-                             f"{hysteresis!r}, {lead!r}")
-        self.apex, self.horizon, self.hysteresis, self.lead = float(apex), float(horizon), float(hysteresis), float(lead)
-        self.offset_gain, self.max_offset = float(offset_gain), float(max_offset)
+        if not (apex >= 0 and horizon >= 0 and hysteresis >= 0):
+            raise ValueError(f"apex, horizon and hysteresis must be >= 0; got {apex!r}, {horizon!r}, {hysteresis!r}")
+        self.apex, self.horizon, self.hysteresis = float(apex), float(horizon), float(hysteresis)
 
     def assign(self, spouts: torch.Tensor, balls: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """(B, 2) slot each spout serves at this step (see the class)."""
@@ -210,16 +248,15 @@ class ScriptedBalancePolicy(_SpoutController):
         return chosen
 
     def hold(self, spouts, balls, chosen, target_xz, target_y):
-        """(B, S * 4) action: each spout under its chosen ball (centring offset), flux toward the ball's apex."""
+        """(B, S * 4) action: each spout steers its chosen ball toward ``target_xz``, flux toward its apex."""
         B = balls.shape[0]
         rows = torch.arange(B)[:, None]
         ball = balls[rows, chosen]  # (B, S, 13)
-        pred = ball[..., [0, 2]] + self.lead * ball[..., [7, 9]]
-        offset = (self.offset_gain * (pred - target_xz)).clamp(-self.max_offset, self.max_offset)
+        nozzle, angle = self.steer(ball, target_xz)
         f0, kv, kp = self.gains
         rise = (2.0 * NOMINAL_GRAVITY * (target_y + self.apex - ball[..., 1]).clamp(min=0.0)).sqrt()
         flux = f0 + kv * (rise - ball[..., 8]) + kp * (target_y - ball[..., 1])
-        return self.spout_action(spouts, pred + offset, flux)
+        return self.spout_action(spouts, nozzle, flux, angle)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         _check_batch(self, tensordict)
@@ -297,12 +334,11 @@ class ScriptedMusicPolicy(_SpoutController):
     Per scene and control step, with i the note's target ball (``target_ball``),
     x_k its key's x (``note_x``) and t* its time (``note_time``):
 
-    * The *carrier* (the spout nearer x_k) stands under ball i, offset by
-      ``offset_gain`` times the ball's x miss from x_k (at most
-      ``max_offset``) to the far side, so its jet pushes the ball toward the
-      key; it holds the ball at ``hold_height`` until ``lead`` seconds before
-      t*, then raises the height reference to the keys' bottom face: the
-      flux is f0 + kp (y_ref - y) - kd v_y, clipped to [0, 1].
+    * The *carrier* (the spout nearer x_k) steers ball i toward the key's x
+      (:meth:`~_SpoutController.steer`; for the outer keys, beyond the
+      nozzles' range, it tilts) and holds it at ``hold_height`` until
+      ``lead`` seconds before t*, then raises the height reference to the
+      keys' bottom face: f = f0 + kp (y_ref - y) - kd v_y, clipped to [0, 1].
     * The other spout goes to its end of the range and sends no water: the
       other balls drop onto the strainer, away from the keys.
     * With no note in force (the script over) both spouts send no water.
@@ -312,7 +348,6 @@ class ScriptedMusicPolicy(_SpoutController):
         hold_height: y the target ball waits at (m).
         lead: seconds before t* the launch begins.
         gains: (f0, kp, kd) of the flux law.
-        offset_gain, max_offset: the push toward the key (1, m).
         (the rest: see :class:`_SpoutController`).
     """
 
@@ -320,8 +355,8 @@ class ScriptedMusicPolicy(_SpoutController):
 
     def __init__(self, acceleration_bounds, position_bounds, control_dt: float, nozzle_height: float, *,
                  key_height: float, hold_height: float = 0.45, lead: float = 0.35, gains=(0.45, 4.0, 0.8),
-                 offset_gain: float = 0.5, max_offset: float = 0.04, position_gains=POSITION_GAINS):
-        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, position_gains)
+                 **kwargs):
+        super().__init__(acceleration_bounds, position_bounds, control_dt, nozzle_height, **kwargs)
         if not key_height > hold_height > nozzle_height:
             raise ValueError(f"need key_height > hold_height > nozzle_height (m); got {key_height!r}, "
                              f"{hold_height!r}, {nozzle_height!r}")
@@ -329,7 +364,6 @@ class ScriptedMusicPolicy(_SpoutController):
         self.gains = tuple(float(g) for g in gains)
         if len(self.gains) != 3 or min(self.gains) < 0:
             raise ValueError(f"gains must be three numbers >= 0 (f0, kp, kd); got {gains!r}")
-        self.offset_gain, self.max_offset = float(offset_gain), float(max_offset)
 
     @classmethod
     def from_env(cls, env, **kwargs):
@@ -347,21 +381,20 @@ class ScriptedMusicPolicy(_SpoutController):
         key_x = tensordict.get("note_x").reshape(B).float()
         ball = balls[rows, target.clamp(min=0)]  # (B, 13)
         carrier = (spouts[..., 0] - key_x[:, None]).abs().argmin(-1)  # (B,)
-        pred = ball[:, [0, 2]] + 0.1 * ball[:, [7, 9]]
-        miss = pred[:, 0] - key_x
-        under = pred.clone()
-        under[:, 0] = under[:, 0] + (self.offset_gain * miss).clamp(-self.max_offset, self.max_offset)
+        goal = torch.stack([key_x, ball[:, 2]], -1)  # the key spans the box's depth: only x matters
+        nozzle, angle = self.steer(ball, goal)
         launch = tensordict.get("time").reshape(B) >= tensordict.get("note_time").reshape(B) - self.lead
         y_ref = torch.where(launch, torch.full_like(key_x, self.key_height), torch.full_like(key_x, self.hold_height))
         f0, kp, kd = self.gains
         flux_c = (f0 + kp * (y_ref - ball[:, 1]) - kd * ball[:, 8]) * active
-        # the idle spout parks at the end of the range away from the key
+        # the idle spout parks at the end of the range away from the key, pointing up
         far = torch.where(key_x > 0.5 * float(self.pos_lo[0] + self.pos_hi[0]), self.pos_lo[0], self.pos_hi[0])
-        park = torch.stack([far, spouts[:, 0, 1] * 0 + 0.5 * float(self.pos_lo[1] + self.pos_hi[1])], -1)
+        park = torch.stack([far, torch.full_like(far, 0.5 * float(self.pos_lo[1] + self.pos_hi[1]))], -1)
         is_carrier = torch.arange(S)[None, :] == carrier[:, None]  # (B, S)
-        ref = torch.where(is_carrier[..., None], under[:, None, :], park[:, None, :])
+        ref = torch.where(is_carrier[..., None], nozzle[:, None, :], park[:, None, :])
+        w = torch.where(is_carrier, angle[:, None], torch.full((B, S), UP))
         flux = torch.where(is_carrier, flux_c[:, None], torch.zeros(B, S))
-        tensordict.set("action", self.spout_action(spouts, ref, flux))
+        tensordict.set("action", self.spout_action(spouts, ref, flux, w))
         return tensordict
 
 
