@@ -235,7 +235,8 @@ def test_online_instruction_change_takes_effect_at_that_step(env4):
     assert torch.equal(changed["target_velocity"][[0, 3]], td["target_velocity"][[0, 3]])
     assert changed["target_velocity"][1].tolist() == [0.0, 0.5, -0.5]
     assert torch.equal(changed["reward"], juggle_reward(changed))
-    assert torch.equal(after["target_velocity"], changed["target_velocity"]) and torch.equal(after["reward"], juggle_reward(after))
+    assert torch.equal(after["target_velocity"], changed["target_velocity"]) and torch.equal(after["reward"],
+                                                                                           juggle_reward(after))
     # the step count went on through the change
     assert torch.equal(after["step_count"], td["step_count"] + 2)
 
@@ -244,7 +245,8 @@ def test_bad_actions_raise(env4):
     td = env4.reset()
     for action, message in ((torch.zeros(4, 7), r"shape \(4, 8\)"),
                             (torch.full((4, 8), float("nan")), r"finite; scenes \[0, 1, 2, 3\]"),
-                            (torch.zeros(4, 8).index_fill_(0, torch.tensor([2]), float("inf")), r"finite; scenes \[2\]"),
+                            (torch.zeros(4, 8).index_fill_(0, torch.tensor([2]), float("inf")),
+                             r"finite; scenes \[2\]"),
                             (torch.zeros(4, 8, dtype=torch.int64), "floating-point")):
         with pytest.raises(ValueError, match=message):
             env4.step(td.clone().set("action", action))

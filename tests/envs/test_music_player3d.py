@@ -70,7 +70,8 @@ def _throw_reset(env, scripts=THROW_SCRIPTS, seed=21):
     vel = torch.zeros(4, 3, 3)
     vel[:, 1, 1] = V0
     env.set_seed(seed)
-    return env.reset(TensorDict({"ball_start": start, "ball_start_velocity": vel, **MusicPlayer3D.script_entries(scripts)},
+    return env.reset(TensorDict({"ball_start": start, "ball_start_velocity": vel,
+                                 **MusicPlayer3D.script_entries(scripts)},
                                 batch_size=[4]))
 
 
@@ -135,11 +136,14 @@ def test_seeded_reset_is_reproducible_and_the_script_does_not_change_the_physics
     env4.set_seed(3)
     given = env4.reset(TensorDict(scripts, batch_size=[4]))
     a, b, c = tds
-    for key in ("balls", "note_key", "note_time", "target_ball", ("sim_params", "gravity"), ("sim_params", "jet_speed")):
+    for key in ("balls", "note_key", "note_time", "target_ball", ("sim_params", "gravity"),
+                ("sim_params", "jet_speed")):
         assert torch.equal(a[key], b[key]), key
-    assert not torch.equal(a["balls"], c["balls"]) and not torch.equal(a["sim_params", "gravity"], c["sim_params", "gravity"])
+    assert not torch.equal(a["balls"], c["balls"]) and not torch.equal(a["sim_params", "gravity"],
+                                                                       c["sim_params", "gravity"])
     # the same seed with a given script: the same simulators and start positions, the script's first note
-    assert torch.equal(given["balls"], a["balls"]) and torch.equal(given["sim_params", "gravity"], a["sim_params", "gravity"])
+    assert torch.equal(given["balls"], a["balls"]) and torch.equal(given["sim_params", "gravity"],
+                                                                   a["sim_params", "gravity"])
     assert (given["note_key"] == 0).all() and torch.allclose(given["note_time"], torch.full((4, 1), 0.8))
 
 
@@ -186,7 +190,8 @@ def test_bad_actions_raise(env4):
     (dict(note_start=-1.0), "note_start must be"),
     (dict(sim_kwargs={"keys": False}), "needs the note keys"),
     (dict(sim_kwargs={"strainer_height": None}), "needs a strainer"),
-    (dict(sim_kwargs={"strainer_height": 0.1}), r"between the nozzles \(0.140 m\) and the keys' bottom face \(0.740 m\)"),
+    (dict(sim_kwargs={"strainer_height": 0.1}),
+     r"between the nozzles \(0.140 m\) and the keys' bottom face \(0.740 m\)"),
     (dict(reward="big"), "reward must be a MusicRewardConfig"),
 ])
 def test_bad_options_and_scripts_at_construction_raise_before_any_build(options, message):
@@ -256,7 +261,8 @@ def test_a_ball_thrown_onto_a_key_plays_the_note_with_the_hand_computed_reward(e
                 dt = abs(t_hit - float(t["note_time"][b]))
                 x_ball = float(balls[1, 0])
                 expected += {0: 35.0 - 0.6 * dt,  # right key in the window
-                             1: -15.0 * abs(x_ball - float(KEY_X[FA])) - 0.6 * dt,  # wrong key, scaled by the x distance
+                             # wrong key, scaled by the x distance
+                             1: -15.0 * abs(x_ball - float(KEY_X[FA])) - 0.6 * dt,
                              2: -10.0,  # early: outside [t* - dt, t* + dt]
                              3: 0.0}[b]  # not the target ball: nothing
             assert float(t["reward"][b]) == pytest.approx(expected, rel=1e-5, abs=1e-6), (b, i)

@@ -164,7 +164,8 @@ class Juggle3D(FluidSpoutEnv3D):
         if not isinstance(keep_steps, int) or isinstance(keep_steps, bool) or keep_steps < 1:
             raise ValueError(f"keep_steps must be an int >= 1 (control steps a category is kept; Table 10: "
                              f"{KEEP_STEPS}); got {keep_steps!r}")
-        if isinstance(floor_height, bool) or not isinstance(floor_height, (int, float)) or not 0.0 <= floor_height < 1e3:
+        if isinstance(floor_height, bool) or not isinstance(floor_height, (int, float)) \
+                or not 0.0 <= floor_height < 1e3:
             raise ValueError(f"floor_height must be a finite number of metres >= 0 (default {FLOOR_HEIGHT}); "
                              f"got {floor_height!r}")
         if not isinstance(reward, JuggleRewardConfig):

@@ -124,9 +124,11 @@ class MusicPlayer3D(FluidSpoutEnv3D):
             raise ValueError("MusicPlayer3D always has 3 balls (the paper's benchmark); num_balls is not an option")
         if script is not None and melodies is not None:
             raise ValueError("give either script or melodies, not both (melodies=[...] draws one melody per episode)")
-        sim_kwargs = {"keys": True, "strainer_height": STRAINER_HEIGHT, "control_dt": MUSIC_CONTROL_DT, **(sim_kwargs or {})}
+        sim_kwargs = {"keys": True, "strainer_height": STRAINER_HEIGHT, "control_dt": MUSIC_CONTROL_DT,
+                      **(sim_kwargs or {})}
         if sim_kwargs["keys"] is not True:
-            raise ValueError(f"the music player needs the note keys: sim_kwargs keys must be True; got {sim_kwargs['keys']!r}")
+            raise ValueError(f"the music player needs the note keys: sim_kwargs keys must be True; "
+                             f"got {sim_kwargs['keys']!r}")
         self.reward_config = reward
         self.reselect_every_step = reselect_every_step
         self._script_args = (script, melodies, note_start, note_interval)
@@ -158,8 +160,9 @@ class MusicPlayer3D(FluidSpoutEnv3D):
             c = MPM3DConfig(resolution=res, **kw)
             key_bottom = c.key_boxes[0][1]
             if not c.nozzle_height < cfg.strainer_height < key_bottom:
-                raise ValueError(f"strainer_height must lie between the nozzles ({c.nozzle_height:.3f} m) and the keys' "
-                                 f"bottom face ({key_bottom:.3f} m) at resolution {res}; got {cfg.strainer_height}")
+                raise ValueError(f"strainer_height must lie between the nozzles ({c.nozzle_height:.3f} m) "
+                                 f"and the keys' bottom face ({key_bottom:.3f} m) at resolution {res}; "
+                                 f"got {cfg.strainer_height}")
         lo, hi = cfg.walls()
         (px0, pz0, _), (px1, pz1, _) = cfg.position_bounds
         key_bottom = cfg.key_boxes[0][1]
@@ -188,7 +191,8 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         if melodies is not None:
             if isinstance(melodies, str) or not isinstance(melodies, Sequence) or not melodies \
                     or not all(isinstance(m, str) for m in melodies):
-                raise ValueError(f"melodies must be a non-empty list of melody names from {list(MELODIES)}; got {melodies!r}")
+                raise ValueError(f"melodies must be a non-empty list of melody names from {list(MELODIES)}; "
+                                 f"got {melodies!r}")
             script = list(melodies)
         if script is None or (isinstance(script, str) and script == "random"):
             if note_start is None:  # set_task: the constructor's random settings
@@ -214,25 +218,30 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         try:
             lo, hi = (float(v) for v in note_interval)
         except (TypeError, ValueError):
-            raise ValueError(f"note_interval must be seconds > 0 or a (low, high) range; got {note_interval!r}") from None
+            raise ValueError(f"note_interval must be seconds > 0 or a (low, high) range; "
+                             f"got {note_interval!r}") from None
         if not 0 < lo <= hi < math.inf:
-            raise ValueError(f"note_interval must be seconds > 0 or a (low, high) range with 0 < low <= high; got {note_interval!r}")
+            raise ValueError(f"note_interval must be seconds > 0 or a (low, high) range with 0 < low <= high; "
+                             f"got {note_interval!r}")
         window = self.reward_config.window
         if note_start + window > self.duration + 1e-9:
-            raise ValueError(f"random scripts start at note_start={note_start} s, whose window ({window} s) closes past the "
-                             f"episode's {self.duration:.3f} s (max_steps={self.max_steps} x {self.control_dt} s): "
+            raise ValueError(f"random scripts start at note_start={note_start} s, whose window ({window} s) "
+                             f"closes past the episode's {self.duration:.3f} s "
+                             f"(max_steps={self.max_steps} x {self.control_dt} s): "
                              f"lower note_start or raise max_steps")
         return float(note_start), (lo, hi)
 
     def _checked_script(self, s: MusicScript, offset: float = 0.0) -> MusicScript:
         """``s`` if it fits the keys and the episode (from ``offset`` seconds on); ValueError otherwise."""
         if max(s.keys) >= self.num_keys_cfg:
-            raise ValueError(f"script {s.name!r} uses key {max(s.keys)} but the scene has {self.num_keys_cfg} keys (0..{self.num_keys_cfg - 1})")
+            raise ValueError(f"script {s.name!r} uses key {max(s.keys)} but the scene has {self.num_keys_cfg} keys "
+                             f"(0..{self.num_keys_cfg - 1})")
         window = self.reward_config.window
         if offset + s.times[-1] + window > self.duration + 1e-9:
             left = f" ({self.duration - offset:.3f} s left after {offset:.3f} s)" if offset else ""
-            raise ValueError(f"script {s.name!r} is past the episode: its last note at {s.times[-1]:.3f} s + window {window} s "
-                             f"ends after the episode's {self.duration:.3f} s{left} (max_steps={self.max_steps} x {self.control_dt} s)")
+            raise ValueError(f"script {s.name!r} is past the episode: its last note at {s.times[-1]:.3f} s "
+                             f"+ window {window} s ends after the episode's {self.duration:.3f} s{left} "
+                             f"(max_steps={self.max_steps} x {self.control_dt} s)")
         return s
 
     # ------------------------------------------------------------- scripts
@@ -272,7 +281,8 @@ class MusicPlayer3D(FluidSpoutEnv3D):
             raise ValueError(f"env_ids must name scenes in [0, {B - 1}]; got {ids.tolist()}")
         items = [script] * ids.numel() if isinstance(script, (str, MusicScript)) else script
         if isinstance(items, str) or not isinstance(items, Sequence) or len(items) != ids.numel():
-            raise ValueError(f"set_script needs a MusicScript or melody name, or a list of one per scene ({ids.numel()}); got {script!r}")
+            raise ValueError(f"set_script needs a MusicScript or melody name, or a list of one per scene "
+                             f"({ids.numel()}); got {script!r}")
         shifted = []
         for b, s in zip(ids.tolist(), items):
             if isinstance(s, str):
@@ -301,19 +311,23 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         if not (has_k or has_t):
             return None
         if not (has_k and has_t):
-            raise ValueError("a reset tensordict's script needs both script_keys (B, L) int and script_times (B, L) seconds")
+            raise ValueError("a reset tensordict's script needs both script_keys (B, L) int "
+                             "and script_times (B, L) seconds")
         keys, times = torch.as_tensor(td.get("script_keys")), torch.as_tensor(td.get("script_times"))
         B = self.batch_size[0]
         if keys.dim() != 2 or keys.shape[0] != B or keys.shape != times.shape:
-            raise ValueError(f"script_keys and script_times must both have shape ({B}, L); got {tuple(keys.shape)} and {tuple(times.shape)}")
+            raise ValueError(f"script_keys and script_times must both have shape ({B}, L); "
+                             f"got {tuple(keys.shape)} and {tuple(times.shape)}")
         if keys.dtype.is_floating_point or keys.dtype == torch.bool:
-            raise ValueError(f"script_keys must be integers (key indices 0..{self.num_keys_cfg - 1}, -1 pads); got {keys.dtype}")
+            raise ValueError(f"script_keys must be integers (key indices 0..{self.num_keys_cfg - 1}, -1 pads); "
+                             f"got {keys.dtype}")
         out = []
         for b in ids.tolist():
             row, t = keys[b], times[b]
             n = int((row >= 0).sum())
             if bool((row[n:] != -1).any()) or bool((row[:n] < 0).any()):
-                raise ValueError(f"script_keys of scene {b} must be key indices followed only by -1 padding; got {row.tolist()}")
+                raise ValueError(f"script_keys of scene {b} must be key indices followed only by -1 padding; "
+                                 f"got {row.tolist()}")
             s = MusicScript(tuple(int(k) for k in row[:n]), tuple(float(v) for v in t[:n]), "given", self.num_keys_cfg)
             out.append(self._checked_script(s))
         return out
@@ -368,7 +382,8 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         B, N = self.batch_size[0], NUM_BALLS_3D
         v = torch.as_tensor(td.get(key))
         if tuple(v.shape) != (B, N, 3) or not v.dtype.is_floating_point:
-            raise ValueError(f"{key} must be a float tensor of shape ({B}, {N}, 3) (x, y, z per ball); got {tuple(v.shape)} {v.dtype}")
+            raise ValueError(f"{key} must be a float tensor of shape ({B}, {N}, 3) (x, y, z per ball); "
+                             f"got {tuple(v.shape)} {v.dtype}")
         v = v[ids].float()
         if not torch.isfinite(v).all():
             raise ValueError(f"{key} must be finite")
@@ -385,12 +400,14 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         if not bool(((pos - r >= low) & (pos + r <= high)).all()):
             raise ValueError(f"ball_start must keep each ball (radius {float(radius.max()):.3f} m) inside x in "
                              f"[{lo[0]:.3f}, {hi[0]:.3f}], z in [{lo[2]:.3f}, {hi[2]:.3f}] and between the strainer "
-                             f"(y = {self._strainer:.3f}) and the keys' bottom face (y = {self._key_bottom:.3f}); got {pos.tolist()}")
+                             f"(y = {self._strainer:.3f}) and the keys' bottom face (y = {self._key_bottom:.3f}); "
+                             f"got {pos.tolist()}")
         d = (pos[:, :, None] - pos[:, None]).norm(dim=-1)
         reach = radius[:, :, None] + radius[:, None]
         off = ~torch.eye(pos.shape[1], dtype=torch.bool)
         if bool(((d < reach) & off).any()):
-            raise ValueError(f"ball_start places overlapping balls (centres closer than the sum of their radii); got {pos.tolist()}")
+            raise ValueError(f"ball_start places overlapping balls (centres closer than the sum of their radii); "
+                             f"got {pos.tolist()}")
 
     def _before_reset(self, ids: torch.Tensor, params, tensordict: TensorDictBase | None):
         """Start positions (drawn or given) at rest (or given velocities), and the reset scenes' scripts."""
@@ -441,7 +458,9 @@ class MusicPlayer3D(FluidSpoutEnv3D):
         self._last_time = td.get("time").reshape(-1).clone()
 
     def reward_fn(self, next_td: TensorDictBase, task=None) -> torch.Tensor:
-        """Equation 12 of a post-step tensordict under ``task`` (a mapping of any :data:`TASK_KEYS`; default: its own)."""
+        """Equation 12 of a post-step tensordict under ``task`` (a mapping of any :data:`TASK_KEYS`;
+        default: its own).
+        """
         return music_reward(next_td, task, self.reward_config)
 
     # ---------------------------------------------------------------- seeding
