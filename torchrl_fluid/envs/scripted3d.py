@@ -17,11 +17,12 @@ bounds saturate on any move of more than a few centimetres, since catching a
 falling ball is a race: gentler gains of 800 and 60 balanced Balance3D's
 balls for 57 frames instead of 95 on the same 8 simulators).
 
-What they share is how a jet moves a ball sideways: a controller aims its
-jet a little way from the ball toward where the ball should go, damped by
-the ball's velocity
-(:meth:`_SpoutController.steer`); where that aim lies beyond the nozzles'
-x range (the outer note keys), the nozzle tilts toward it. What differs per
+What they share is how a jet moves a ball sideways: a jet that meets a ball
+off centre pushes it away from the nozzle's side, so a controller places its
+nozzle a little way behind the ball, on the far side from where the ball
+should go, and on the side it moves toward to brake it
+(:meth:`_SpoutController.steer`); where that place lies beyond the nozzles'
+x range, the nozzle tilts so its jet still passes through it. What differs per
 benchmark is which ball each spout serves, where it should go and how much
 water it gets:
 
@@ -116,13 +117,13 @@ class _SpoutController(TensorDictModuleBase):
               ) -> tuple[torch.Tensor, torch.Tensor]:
         """Where to aim a jet so the ball drifts toward ``goal_xz``: (nozzle x-z (..., 2), nozzle angle (...)).
 
-        The aim point is the ball's position plus ``steer_gain`` times its miss
-        from the goal, less ``steer_damping`` times its velocity, at most
-        ``max_offset`` from the ball. The
-        nozzle stands under the aim point, clamped to its range; where the
-        aim lies outside the x range, the nozzle tilts so its jet passes
-        through the aim point at the ball's height (``height`` above the
-        nozzle), within the angle bounds.
+        The shift is ``steer_gain`` times the ball's miss from the goal, less
+        ``steer_damping`` times its velocity, at most ``max_offset``; the jet
+        is aimed that far *behind* the ball (a jet pushes a ball it meets off
+        centre away from the nozzle's side). The nozzle stands under the aim
+        point, clamped to its range; where the aim lies outside the x range,
+        the nozzle tilts so its jet passes through the aim point at the
+        ball's height (``height`` above the nozzle), within the angle bounds.
 
         Args:
             ball: (..., 13) rows of ``"balls"``.
@@ -131,7 +132,7 @@ class _SpoutController(TensorDictModuleBase):
         """
         pos, vel = ball[..., [0, 2]], ball[..., [7, 9]]
         shift = (self.steer_gain * (goal_xz - pos) - self.steer_damping * vel).clamp(-self.max_offset, self.max_offset)
-        aim = pos + shift
+        aim = pos - shift
         nozzle = aim.clamp(self.pos_lo[:2], self.pos_hi[:2])
         h = (ball[..., 1] - self.nozzle_height).clamp(min=0.05) if height is None else height
         angle = torch.atan2(h, aim[..., 0] - nozzle[..., 0]).clamp(float(self.pos_lo[2]), float(self.pos_hi[2]))
