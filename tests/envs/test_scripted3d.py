@@ -159,3 +159,22 @@ def test_evaluate_scripted3d_recipe_writes_paired_results(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode != 0
     assert "benchmark must be one of" in bad.stderr and "policies must be" in bad.stderr
+
+
+def test_a_full_flux_jet_under_a_ball_drives_it_onto_the_key_above():
+    """The music player is playable: the water alone lifts a ball from its start into a key."""
+    env = make_env("MusicPlayer3D", batch_size=1, seed=0, script="twinkle",
+                   distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06, "jet_speed": 5.0,
+                                                                 "density_ratio": 0.5, "gravity": 9.8}})
+    spout = env.reset()["spouts"][0, 0]
+    start = torch.tensor([[[float(spout[0]), 0.32, float(spout[1])], [0.95, 0.32, 0.3], [1.35, 0.32, 0.45]]])
+    td = env.reset(TensorDict(ball_start=start, batch_size=[1]))
+    action = torch.zeros(1, 2, 4)
+    action[..., 3] = -1.0
+    action[0, 0, 3] = 1.0  # spout 0 at rest, full flux; spout 1 sends no water
+    hits = torch.zeros(7, 3, dtype=torch.long)
+    for _ in range(60):  # 0.36 s
+        td = env.step(td.set("action", action.reshape(1, 8)))["next"]
+        hits += td["key_hits"][0]
+    assert hits[:, 0].sum() >= 1, hits  # ball 0 struck a key from below
+    assert hits[:, 1:].sum() == 0  # the others, off the jet, did not
