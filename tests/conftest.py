@@ -1,10 +1,42 @@
-"""Shared fixtures: one Taichi CPU runtime for the whole session, seeded generators, one torch thread."""
+"""Shared fixtures: one Taichi CPU runtime for the whole session, seeded generators, one torch thread.
+
+The suite runs on two xdist workers, a whole file per worker at a time (``--dist loadfile``, so a
+module's compiled simulators are shared by its tests). Files are handed out in collection order, so
+the longest ones are collected first (:data:`LONGEST_FIRST`, by their measured durations on a
+2-core machine): the two workers then finish together instead of one idling while the other runs
+a long file at the end.
+"""
 import os
 
 import pytest
 import torch
 
 from torchrl_fluid.sim import init_taichi
+
+
+#: The test files that take longest (tens of seconds to minutes each), longest first.
+LONGEST_FIRST = (
+    "tests/transforms/test_residual_action.py",
+    "tests/recipes/test_recipes.py",
+    "tests/sim/test_physics.py",
+    "tests/sim/test_sph_physics.py",
+    "tests/envs/test_scripted3d.py",
+    "tests/metarl/test_learning.py",
+    "tests/sim/test_scoop_and_ranges.py",
+    "tests/envs/test_juggle3d.py",
+    "tests/envs/test_music_player3d.py",
+    "tests/envs/test_gym_scripted_render.py",
+    "tests/envs/test_sph_envs.py",
+    "tests/envs/test_env3d.py",
+    "tests/evaluation/test_recording3d.py",
+    "tests/modules/test_velocity_autoencoder.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Collect the longest files first (a stable sort: every other file keeps its place, after them)."""
+    rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
 
 
 def pytest_configure(config):

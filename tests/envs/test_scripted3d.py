@@ -7,6 +7,7 @@ is checked on hand-made tensordicts, without a simulator.
 """
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -75,12 +76,19 @@ def test_protocol_stops_once_every_score_is_final_and_the_score_is_the_full_runs
     assert early.simulators[0]["solver"] == "mpm3d" and early.simulators[0]["resolution"] == 40
 
 
-def test_every_3d_benchmark_has_a_scripted_controller_built_from_its_env():
+@pytest.fixture(scope="module")
+def music():
+    """MusicPlayer3D at 40 cells with a strong jet and light balls (jet 5 m/s, balls half water's density, g 9.8)."""
+    return make_env("MusicPlayer3D", batch_size=1, seed=0, script="twinkle",
+                    distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06, "jet_speed": 5.0,
+                                                                  "density_ratio": 0.5, "gravity": 9.8}})
+
+
+def test_every_3d_benchmark_has_a_scripted_controller_built_from_its_env(music):
     assert set(SCRIPTED_3D) == {"Balance3D", "Juggle3D", "MusicPlayer3D"}
-    env = make_env("MusicPlayer3D", batch_size=1, seed=0, max_steps=30, note_start=0.0, **SMALL)
-    policy = SCRIPTED_3D["MusicPlayer3D"].from_env(env)
-    assert policy.key_height == pytest.approx(env.key_bottom)
-    td = policy(env.reset())
+    policy = SCRIPTED_3D["MusicPlayer3D"].from_env(music)
+    assert policy.key_height == pytest.approx(music.key_bottom)
+    td = policy(music.reset())
     a = td["action"]
     assert a.shape == (1, 8) and bool(((a >= -1) & (a <= 1)).all())
 
@@ -155,17 +163,24 @@ def test_evaluate_scripted3d_recipe_writes_paired_results(tmp_path):
     assert labels == ["scripted [res40]", "zero flux [res40]"]
     assert summary["paired"] and summary["paired"][0]["a"] == "zero flux [res40]"
     assert (out / "results.md").read_text().count("frames_balanced") >= 2
-    bad = subprocess.run(cmd[:2] + [f"hydra.run.dir={out}", "benchmark=Balance2D", "policies=[smart]"], env=env,
-                         capture_output=True, text=True, timeout=300)
-    assert bad.returncode != 0
-    assert "benchmark must be one of" in bad.stderr and "policies must be" in bad.stderr
 
 
-def test_a_full_flux_jet_under_a_ball_drives_it_onto_the_key_above():
+def test_evaluate_scripted3d_config_check_names_every_bad_value():
+    spec = importlib.util.spec_from_file_location("evaluate_scripted3d", ROOT / "recipes" / "evaluate_scripted3d.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    good = dict(benchmark="Balance3D", policies=["scripted"], resolutions=[40], num_simulators=1, trials=1,
+                batch_size=1, env={})
+    recipe.check(good)
+    with pytest.raises(ValueError) as bad:
+        recipe.check({**good, "benchmark": "Balance2D", "policies": ["smart"], "resolutions": [0], "trials": 0})
+    for message in ("benchmark must be one of", "policies must be", "resolutions must be", "trials must be"):
+        assert message in str(bad.value)
+
+
+def test_a_full_flux_jet_under_a_ball_drives_it_onto_the_key_above(music):
     """The music player is playable: the water alone lifts a ball from its start into a key."""
-    env = make_env("MusicPlayer3D", batch_size=1, seed=0, script="twinkle",
-                   distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06, "jet_speed": 5.0,
-                                                                 "density_ratio": 0.5, "gravity": 9.8}})
+    env = music
     spout = env.reset()["spouts"][0, 0]
     start = torch.tensor([[[float(spout[0]), 0.32, float(spout[1])], [0.95, 0.32, 0.3], [1.35, 0.32, 0.45]]])
     td = env.reset(TensorDict(ball_start=start, batch_size=[1]))

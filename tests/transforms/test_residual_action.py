@@ -22,11 +22,28 @@ def constant(value: float, batch: int = 2) -> TensorDictModule:
                             out_keys=["action"])
 
 
-def test_zero_residual_is_the_base_controller_and_the_data_keeps_the_agents_action():
-    plain = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    scripted = plain.rollout(STEPS, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
-    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
+@pytest.fixture(scope="module")
+def scoop():
+    """One Scoop2D env of 2 scenes for the rollouts below; each reseeds it first (same simulators, same start)."""
+    return torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
+
+
+@pytest.fixture(scope="module")
+def scripted(scoop):
+    """The scripted controller's own rollout from seed 3: what a zero residual must reproduce."""
+    scoop.set_seed(3)
+    return scoop.rollout(STEPS, ScriptedScoopPolicy.from_env(scoop), break_when_any_done=False)
+
+
+def residual_env(base, seed: int = 3, base_policy=None, **kwargs) -> TransformedEnv:
+    """``base`` reseeded with ``seed`` under a ResidualAction over the scripted controller (or ``base_policy``)."""
+    base.set_seed(seed)
+    policy = ScriptedScoopPolicy.from_env(base) if base_policy is None else base_policy
+    return TransformedEnv(base, ResidualAction(policy, **kwargs))
+
+
+def test_zero_residual_is_the_base_controller_and_the_data_keeps_the_agents_action(scoop, scripted):
+    env = residual_env(scoop, scale=0.3)
     residual = env.rollout(STEPS, constant(0.0), break_when_any_done=False)
     assert torch.equal(residual["action"], torch.zeros_like(residual["action"]))  # the agent's action is stored
     torch.testing.assert_close(residual["next", "applied_action"], scripted["action"])
@@ -35,24 +52,20 @@ def test_zero_residual_is_the_base_controller_and_the_data_keeps_the_agents_acti
     assert scripted["next", "spoon"][:, -1].sub(scripted["spoon"][:, 0]).abs().max() > 0.05  # the spoon moved
 
 
-def test_applied_action_is_the_clipped_sum_and_changes_the_motion():
-    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.5))
+def test_applied_action_is_the_clipped_sum_and_changes_the_motion(scoop, scripted):
+    env = residual_env(scoop, scale=0.5)
     shifted = env.rollout(STEPS, constant(1.0), break_when_any_done=False)
-    plain = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    scripted = plain.rollout(STEPS, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
     first = shifted["next", "applied_action"][:, 0]  # same state at step 0, so the same base action
     torch.testing.assert_close(first, (scripted["action"][:, 0] + 0.5).clamp(-1, 1))
     assert shifted["next", "applied_action"].abs().max() <= 1.0
     assert not torch.allclose(shifted["next", "spoon"], scripted["next", "spoon"])
 
 
-def test_specs_hold_the_applied_action():
-    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=0, **SMALL)
-    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
+def test_specs_hold_the_applied_action(scoop):
+    env = residual_env(scoop, seed=0, scale=0.3)
     check_env_specs(env)
     assert env.observation_spec["applied_action"] == env.action_spec
-    assert uses_residual(env) and not uses_residual(base)  # a lone transform, not only a Compose
+    assert uses_residual(env) and not uses_residual(scoop)  # a lone transform, not only a Compose
 
 
 class Counting(ScriptedScoopPolicy):
@@ -65,12 +78,9 @@ class Counting(ScriptedScoopPolicy):
         return super().forward(tensordict)
 
 
-def test_the_base_action_is_observed_once_per_state_and_drives_the_step():
-    plain = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    scripted = plain.rollout(STEPS, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
-    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    counting = Counting.from_env(base)
-    env = TransformedEnv(base, ResidualAction(counting, scale=0.3))
+def test_the_base_action_is_observed_once_per_state_and_drives_the_step(scoop, scripted):
+    counting = Counting.from_env(scoop)
+    env = residual_env(scoop, base_policy=counting, scale=0.3)
     td = env.rollout(STEPS, constant(0.0), break_when_any_done=False)
     # what the agent sees at each state is what the scripted controller does there
     torch.testing.assert_close(td["base_action"], scripted["action"])
@@ -84,20 +94,18 @@ def test_the_base_action_is_observed_once_per_state_and_drives_the_step():
     assert torch.all(out["base_action"][1] == 0.123)
     assert int(out["step_count"][0]) == 0 and int(out["step_count"][1]) == STEPS
     # off: nothing observed, the base is called in the inverse pass on each step's state
-    base = torchrl_fluid.make_env("Scoop2D", batch_size=2, seed=3, **SMALL)
-    counting = Counting.from_env(base)
-    env = TransformedEnv(base, ResidualAction(counting, scale=0.3, base_key=None))
+    counting = Counting.from_env(scoop)
+    env = residual_env(scoop, base_policy=counting, scale=0.3, base_key=None)
     td = env.rollout(STEPS, constant(0.0), break_when_any_done=False)
     assert "base_action" not in td.keys() and counting.calls == STEPS
     torch.testing.assert_close(td["next", "applied_action"], scripted["action"])
 
 
-def test_bad_scale_and_missing_action_are_named():
-    base = torchrl_fluid.make_env("Scoop2D", batch_size=1, seed=0, **SMALL)
+def test_bad_scale_and_missing_action_are_named(scoop):
     for scale in (0.0, -0.2, float("nan")):
         with pytest.raises(ValueError, match="residual scale must be > 0"):
-            ResidualAction(ScriptedScoopPolicy.from_env(base), scale=scale)
-    env = TransformedEnv(base, ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3))
+            ResidualAction(ScriptedScoopPolicy.from_env(scoop), scale=scale)
+    env = residual_env(scoop, seed=0, scale=0.3)
     td = env.reset()
     with pytest.raises(KeyError, match="needs the agent's 'action'"):
         env.transform.inv(td)
