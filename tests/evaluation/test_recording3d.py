@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchrl_fluid.envs import ENVS_3D, make_env
+from torchrl_fluid.envs import make_env
 from torchrl_fluid.evaluation import record_episode
 from torchrl_fluid.sim.core.palette import BACKGROUND, ball_colour
 
@@ -119,7 +119,7 @@ def test_record_episode_writes_an_mp4_of_the_falling_balls(env, tmp_path, monkey
     assert changed.sum() > 0 and not (changed & ~_disc_mask(first.shape, centres, radius_px + 2)).any()
 
 
-@pytest.mark.parametrize("name", sorted(set(ENVS_3D) - {"Balance3D"}))
+@pytest.mark.parametrize("name", ["MusicPlayer3D"])  # Juggle3D's scene is Balance3D's, drawn by the same renderer
 def test_record_episode_on_the_other_3d_benchmarks(name, tmp_path):
     # the music player's scripts must fit the episode: a first note at 0 s whose 0.15 s window closes by step 30
     steps, extra = (30, dict(note_start=0.0)) if name == "MusicPlayer3D" else (3, {})
