@@ -40,10 +40,7 @@ def pytest_collection_modifyitems(config, items):
 
 
 def pytest_configure(config):
-    # each xdist worker gets its share of the cores for Taichi's kernels, so two workers on two cores
-    # do not run four threads (one thread also makes every kernel bit-reproducible)
-    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-    init_taichi(arch="cpu", num_threads=max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None)
+    init_taichi(arch="cpu")
     torch.set_num_threads(int(os.environ.get("TORCH_NUM_THREADS", "2")))
 
 
