@@ -17,6 +17,8 @@ import torchrl_fluid
 from torchrl_fluid.envs import BALANCE_REWARD, Balance3D, SimulatorDistribution3D, balance_reward, make_env
 from torchrl_fluid.sim import resample_velocity_3d
 
+from .spout_actions import random_spout_actions as _actions
+
 SMALL = dict(distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06}})
 
 
@@ -34,14 +36,6 @@ def gym_env():
 def env1(gym_env):
     """The gymnasium env's one-scene TorchRL env (one simulator build for both)."""
     return gym_env.unwrapped.env
-
-
-def _actions(steps, B, seed, flux=None):
-    g = torch.Generator().manual_seed(seed)
-    a = torch.rand(steps, B, 2, 4, generator=g) * 2 - 1
-    if flux is not None:
-        a[..., 3] = flux
-    return a.reshape(steps, B, 8)
 
 
 def _run(env, actions, td=None):

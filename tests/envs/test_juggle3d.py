@@ -24,6 +24,8 @@ from torchrl_fluid.envs.juggle import count_swaps, other_swaps
 from torchrl_fluid.envs.juggle_tasks import swap_targets, target_velocity
 from torchrl_fluid.envs.rewards3d import juggle_reward
 
+from .spout_actions import random_spout_actions as _actions
+
 SMALL = dict(distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06}})
 KEEP = 30
 FLOOR = 0.2  # at 40 cells a fallen ball rests at 0.13-0.16 m (on the nozzles), above the default 0.1
@@ -43,14 +45,6 @@ def gym_env():
 def env1(gym_env):
     """The gymnasium env's one-scene TorchRL env (one simulator build for both)."""
     return gym_env.unwrapped.env
-
-
-def _actions(steps, B, seed, flux=None):
-    g = torch.Generator().manual_seed(seed)
-    a = torch.rand(steps, B, 2, 4, generator=g) * 2 - 1
-    if flux is not None:
-        a[..., 3] = flux
-    return a.reshape(steps, B, 8)
 
 
 def _run(env, actions, td):

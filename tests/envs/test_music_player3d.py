@@ -18,6 +18,8 @@ import torchrl_fluid
 from torchrl_fluid.envs import MELODIES, MUSIC_REWARD, MusicPlayer3D, MusicScript, load_melody, make_env, music_reward
 from torchrl_fluid.envs.music import default_key_centres
 
+from .spout_actions import random_spout_actions as _actions
+
 SMALL = dict(distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06}})
 R = 0.06
 KEY_X = default_key_centres(40)[:, 0]
@@ -39,14 +41,6 @@ def gym_env():
 def env1(gym_env):
     """The gymnasium env's one-scene TorchRL env (one simulator build for both)."""
     return gym_env.unwrapped.env
-
-
-def _actions(steps, B, seed, flux=None):
-    g = torch.Generator().manual_seed(seed)
-    a = torch.rand(steps, B, 2, 4, generator=g) * 2 - 1
-    if flux is not None:
-        a[..., 3] = flux
-    return a.reshape(steps, B, 8)
 
 
 def _run(env, actions, td):
