@@ -18,6 +18,13 @@ SMALL = dict(distribution={"resolutions": (64,)}, obs_grid=(16, 16))
 _CACHE = {}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _drop_cached_envs():
+    """At the module's end the cached envs go, handing their simulators to later envs of the same configuration."""
+    yield
+    _CACHE.clear()
+
+
 def small_env(name="Scoop2D", batch_size=4, seed=0, **kw):
     """A shared env per configuration: each new field layout costs a Taichi compile."""
     key = (name, batch_size, repr(sorted(kw.items())))

@@ -15,10 +15,16 @@ def random_commands(B, gen, scale=1.0):
 
 
 @pytest.fixture(scope="module")
-def random_run():
+def sim64():
+    """One 64^2 simulator of two scenes and five ball slots, compiled once for the tests that reset it."""
+    return MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=2, max_balls=5))
+
+
+@pytest.fixture(scope="module")
+def random_run(sim64):
     """1000 control steps of random spoon commands at 64^2, two scenes, with metrics every 10 steps."""
     gen = torch.Generator().manual_seed(1)
-    sim = MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=2, max_balls=5))
+    sim = sim64
     params = SceneParams2D.default(2, max_balls=5, num_balls=5, density_ratio=0.8)
     params.density_ratio[1] = 1.3
     # start the spoon in the water so it churns it from the first step
@@ -62,8 +68,8 @@ def test_few_particles_inside_rigid_bodies(random_run):
     assert max(rec["inside"]) < 0.005, f"worst fraction inside a body: {max(rec['inside']):.4f}"
 
 
-def test_tank_at_rest_stays_at_rest():
-    sim = MPMSimulator2D(MPM2DConfig(resolution=64, batch_size=2, max_balls=5))
+def test_tank_at_rest_stays_at_rest(sim64):
+    sim = sim64
     params = SceneParams2D.default(2, max_balls=5, num_balls=0)
     params.gravity[1], params.stiffness[1] = 70.0, 500.0  # heaviest water, softest stiffness
     params.spoon_pose = torch.tensor([[0.5, 0.85, 0.0], [0.5, 0.85, 0.0]])
@@ -95,9 +101,10 @@ def archimedes_run():
     params.spoon_pose = torch.tensor([[0.15, 0.85, 0.0]] * 3)
     sim.reset(params)
     ys, fractions = [], []
-    for t in range(140):
+    # settled by step 50 (1.3 s: the floater's height varies by 0.13 cells after it); measured over the next 60
+    for t in range(110):
         sim.step(torch.zeros(3, 3))
-        if t >= 60 and t % 4 == 0:
+        if t >= 50 and t % 4 == 0:
             y = sim.state(grid=False).balls[:, 0, 1].clone()
             ys.append(y)
             fractions.append(torch.tensor([submerged(sim, b, y[b].item(), r) for b in range(3)]))

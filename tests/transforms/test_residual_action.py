@@ -132,6 +132,7 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     assert torch.equal(td["action"], torch.zeros_like(td["action"])) and bool(td["demonstration"].all())
     plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
     shown = plain.rollout(3, make_scripted_policy(plain), break_when_any_done=False)
+    plain.close()  # each env below takes the closed one's simulators instead of compiling its own
     torch.testing.assert_close(td["next", "applied_action"], shown["action"])
     assert env.transform[-1].base_key is None and "base_action" not in env.observation_spec.keys()
     from torchrl_fluid.training import make_agent
@@ -139,6 +140,7 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     seen = make_training_env({**cfg, "residual": {**cfg["residual"], "observe_base": True}}, 2, 0, encoder)
     assert seen.transform[-1].base_key == "base_action"
     agent = make_agent({"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, seen)
+    seen.close()
     assert "base_action" in agent.actor.in_keys and "base_action" not in make_agent(
         {"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, env).actor.in_keys
     for bad, message in (({"base": "pid", "scale": 0.3}, "must be one of"), ({"base": "scripted"}, "needs a 'scale'"),
@@ -159,8 +161,10 @@ def test_an_untrained_zero_mean_agent_on_the_residual_env_is_the_scripted_contro
     agent = make_agent({"agent": {**small, "zero_mean_init": True}}, env)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         acted = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
+    env.close()  # each env below takes the closed one's simulators instead of compiling its own
     plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
     shown = plain.rollout(STEPS, make_scripted_policy(plain), break_when_any_done=False)
+    plain.close()
     torch.testing.assert_close(acted["next", "applied_action"], shown["action"])
     torch.testing.assert_close(acted["next", "spoon"], shown["next", "spoon"])
     # the default initialisation already corrects the scripted controller before any training
@@ -180,6 +184,8 @@ def four(correction: float, choice: float) -> TensorDictModule:
 def test_a_choice_component_picks_the_scripted_target_and_is_not_added_to_the_action():
     plain = torchrl_fluid.make_env("Scoop2D", batch_size=4, seed=5, **SMALL)
     scripted = plain.rollout(4, ScriptedScoopPolicy.from_env(plain), break_when_any_done=False)
+    scripted_alone = scripted_targets(plain, seed=5)
+    plain.close()  # the env below takes its simulators instead of compiling its own
     base = torchrl_fluid.make_env("Scoop2D", batch_size=4, seed=5, **SMALL)
     residual = ResidualAction(ScriptedScoopPolicy.from_env(base), scale=0.3, choice_key="target_choice")
     env = TransformedEnv(base, residual)
@@ -200,7 +206,7 @@ def test_a_choice_component_picks_the_scripted_target_and_is_not_added_to_the_ac
     for b in range(4):
         order = [int(i) for i in (balls[b, :, 0] - start_x[b]).abs().argsort() if floating[b, i]]
         assert int(controller.target[b]) == order[min(2, len(order) - 1)], f"scene {b}"
-    assert (controller.target != scripted_targets(plain, seed=5)).any(), "some scene should change target"
+    assert (controller.target != scripted_alone).any(), "some scene should change target"
     torch.testing.assert_close(ranked["next", "applied_action"][:, 0], scripted["action"][:, 0])  # not yet applied
     with pytest.raises(ValueError, match="4 components"):  # the agent's action must carry the choice
         env.step(env.reset().set("action", torch.zeros(4, 3)))

@@ -17,7 +17,10 @@ specs, their action scaling and their observation:
   reset tensordict under :attr:`task_key`; checked by :meth:`_check_task`;
 * step counting, truncation after ``max_steps`` or a divergence, and a
   logged record of every divergence (:attr:`divergences`);
-* rendering one scene, the episode-metric hook.
+* rendering one scene, the episode-metric hook;
+* closing: :meth:`close` (also run when the env is collected) hands the
+  pool's compiled simulators to the next env of the same configuration in
+  the process, so it starts without compiling.
 
 A subclass builds ``self.pool`` and its specs, and provides
 ``_check_task``, ``_draw_task``, ``_store_reset``, ``_command``,
@@ -26,6 +29,7 @@ A subclass builds ``self.pool`` and its specs, and provides
 from __future__ import annotations
 
 import logging
+import sys
 from typing import Callable
 
 import torch
@@ -72,6 +76,20 @@ class FluidEnvBase(EnvBase):
         self._next_simulators = None
         self._step_count = torch.zeros(batch_size, 1, dtype=torch.int64)
         self.divergences: list[dict] = []
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Close the env and hand its compiled simulators to the next env built with the same configuration.
+
+        A closed env whose pool was handed on refuses to step. The pool is not handed on while
+        something else holds it (``env.pool`` kept in a variable, a policy
+        built on it): it then goes with its last holder.
+        """
+        pool = self.__dict__.get("pool")
+        # refs to the pool: the env's attribute, this local and getrefcount's argument
+        if pool is not None and not pool.released and sys.getrefcount(pool) <= 3:
+            pool.release()
+        del pool
+        super().close(raise_if_closed=raise_if_closed)
 
     # ------------------------------------------------------------------ specs
     def _done_spec(self) -> Composite:

@@ -93,8 +93,11 @@ class SimulatorPool2D(SimulatorPoolBase):
         solver, res = variant
         kwargs = {**solver_kwargs.get(solver, {}), "on_divergence": "flag"}
         sim = SOLVERS[solver](res, self.B, self.N, **kwargs)
-        sim.reset(SceneParams2D.default(self.B, max_balls=self.N, num_balls=min(1, self.N)))
+        self._reset_to_defaults(sim)
         return sim
+
+    def _reset_to_defaults(self, sim) -> None:
+        sim.reset(SceneParams2D.default(self.B, max_balls=self.N, num_balls=min(1, self.N)))
 
     def _variant_resolution(self, variant: tuple[str, int]) -> int:
         return variant[1]
@@ -104,7 +107,7 @@ class SimulatorPool2D(SimulatorPoolBase):
 
     def pool_box(self) -> torch.Tensor:
         """(B, 4) (x0, x1, y0, y1) of each scene's initial pool; y1 is the still-water level."""
-        boxes = torch.tensor([sim.pool_box() for sim in self.sims], dtype=torch.float32)
+        boxes = torch.tensor([sim.pool_box() for sim in self._live_sims()], dtype=torch.float32)
         return boxes[self.assigned]
 
     def render(self, scene: int = 0, size: int = 384):

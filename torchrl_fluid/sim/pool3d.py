@@ -67,8 +67,11 @@ class SimulatorPool3D(SimulatorPoolBase):
     def _build_simulator(self, resolution: int, config_kwargs: dict) -> MPMSimulator3D:
         """An :class:`MPMSimulator3D` at ``resolution``, reset to default scenes."""
         sim = MPMSimulator3D(MPM3DConfig(resolution=resolution, batch_size=self.B, max_balls=self.N, **config_kwargs))
-        sim.reset(None)
+        self._reset_to_defaults(sim)
         return sim
+
+    def _reset_to_defaults(self, sim: MPMSimulator3D) -> None:
+        sim.reset(None)
 
     def _variant_resolution(self, resolution: int) -> int:
         return resolution
