@@ -228,6 +228,12 @@ def test_bad_tasks_names_and_ranges_raise():
         make_env("Scoop3D")
     with pytest.raises(ValueError, match="valid keys"):
         make_env("Scoop2D", resolution=64)
+    # the distribution's options, passed at the top level, get the line that says where they go
+    with pytest.raises(ValueError, match=r"'solver' is part of the simulator distribution: "
+                                         r"pass distribution=\{\"solvers\": \(\"sph\",\)\}"):
+        make_env("Scoop2D", solver="sph")
+    with pytest.raises(ValueError, match=r"'resolution' is part of the simulator distribution"):
+        make_env("Balance3D", resolution=80)
     with pytest.raises(ValueError, match="low <= high"):
         make_env("Scoop2D", distribution={"ranges": {"gravity": (50.0, 10.0)}})
     with pytest.raises(ValueError, match="unknown range 'softness'"):

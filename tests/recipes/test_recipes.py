@@ -258,8 +258,8 @@ def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_ru
 
 def test_render_recipe_adapts_then_records_at_a_higher_resolution(work, full_run):
     summary = run_recipe("render", work / "render", f"checkpoint={full_run.run_dir / 'checkpoint.pt'}",
-                         "resolution=96", "size=96").summary()
-    assert summary["resolution"] == 96 and summary["steps"] == 10
+                         "resolution=80", "size=80").summary()
+    assert summary["resolution"] == 80 and summary["steps"] == 10  # trained at 64
     assert len(summary["adaptation_returns"]) == 2
     assert Path(summary["video"]).stat().st_size > 1000
 

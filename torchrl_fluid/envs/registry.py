@@ -39,6 +39,28 @@ def _valid_names() -> str:
     return f"{sorted(ENVS_2D)} (2D), {sorted(ENVS_3D)} (3D)"
 
 
+#: Options users pass at the top level that belong to the simulator distribution, with where they go.
+_DISTRIBUTION_HINTS = {
+    "solver": 'distribution={"solvers": ("sph",)}',
+    "solvers": 'distribution={"solvers": ("mpm", "sph")}',
+    "resolution": 'distribution={"resolutions": (64,)}',
+    "resolutions": 'distribution={"resolutions": (128, 160)}',
+    "ranges": 'distribution={"ranges": {"gravity": (10.0, 30.0)}}',
+    "fixed": 'distribution={"fixed": {"gravity": 9.8}}',
+    "gravity": 'distribution={"fixed": {"gravity": 9.8}} (or "ranges" to draw it)',
+    "stiffness": 'distribution={"fixed": {"stiffness": 800.0}} (or "ranges" to draw it)',
+    "density_ratio": 'distribution={"fixed": {"density_ratio": 0.8}} (or "ranges" to draw it)',
+    "ball_radius": 'distribution={"fixed": {"ball_radius": 0.04}} (or "ranges" to draw it)',
+}
+
+
+def _hints(unknown: list[str]) -> str:
+    """Where the distribution's options go, for the unknown keys that are one of them."""
+    lines = [f"{key!r} is part of the simulator distribution: pass {_DISTRIBUTION_HINTS[key]}"
+             for key in unknown if key in _DISTRIBUTION_HINTS]
+    return "".join(f"; {line}" for line in lines)
+
+
 def make_env(name: str, batch_size: int = 1, seed: int | None = None, **overrides):
     """Build the benchmark env ``name`` with ``batch_size`` scenes.
 
@@ -62,5 +84,5 @@ def make_env(name: str, batch_size: int = 1, seed: int | None = None, **override
     valid = _valid_keys(cls)
     unknown = sorted(set(overrides) - set(valid))
     if unknown:
-        raise ValueError(f"unknown option(s) {unknown} for {name}; valid keys: {valid}")
+        raise ValueError(f"unknown option(s) {unknown} for {name}; valid keys: {valid}{_hints(unknown)}")
     return cls(batch_size, seed=seed, **overrides)
