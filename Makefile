@@ -21,7 +21,7 @@ demo: $(STAMP)
 	$(PY) recipes/scoop.py experiment=demo hydra.run.dir=demo_output
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder
 
 bench: $(STAMP)
 	$(PY) benchmarks/sim2d.py

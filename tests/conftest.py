@@ -1,8 +1,9 @@
 """Shared fixtures: one Taichi CPU runtime for the whole session, seeded generators, one torch thread.
 
 The suite runs on two xdist workers, a whole file per worker at a time (``--dist loadfile``, so a
-module's compiled simulators are shared by its tests). Files are handed out in collection order, so
-the longest ones are collected first (:data:`LONGEST_FIRST`, by their measured durations on a
+module's compiled simulators are shared by its tests). Files are handed out in collection order
+(``--no-loadscope-reorder``: xdist would otherwise hand out the files with the most tests first),
+and the longest ones are collected first (:data:`LONGEST_FIRST`, by their measured durations on a
 2-core machine): the two workers then finish together instead of one idling while the other runs
 a long file at the end.
 """
@@ -16,20 +17,28 @@ from torchrl_fluid.sim import init_taichi
 
 #: The test files that take longest (tens of seconds to minutes each), longest first.
 LONGEST_FIRST = (
-    "tests/transforms/test_residual_action.py",
     "tests/recipes/test_recipes.py",
     "tests/sim/test_physics.py",
+    "tests/envs/test_scoop_envs.py",
     "tests/sim/test_sph_physics.py",
-    "tests/envs/test_scripted3d.py",
+    "tests/transforms/test_residual_action.py",
     "tests/metarl/test_learning.py",
     "tests/sim/test_scoop_and_ranges.py",
-    "tests/envs/test_juggle3d.py",
-    "tests/envs/test_music_player3d.py",
     "tests/envs/test_gym_scripted_render.py",
     "tests/envs/test_sph_envs.py",
-    "tests/envs/test_env3d.py",
-    "tests/evaluation/test_recording3d.py",
+    "tests/sim/test_interface.py",
+    "tests/envs/test_scripted3d.py",
+    "tests/envs/test_music_player3d.py",
+    "tests/sim3d/test_interface3d.py",
     "tests/modules/test_velocity_autoencoder.py",
+    "tests/envs/test_env3d.py",
+    "tests/recipes/test_compare.py",
+    "tests/sim3d/test_jet3d.py",
+    "tests/sim3d/test_scene3d.py",
+    "tests/recipes/test_configs.py",
+    "tests/evaluation/test_recording3d.py",
+    "tests/envs/test_simulator_reuse.py",
+    "tests/sim3d/test_tank3d.py",
 )
 
 
