@@ -80,9 +80,9 @@ class FluidEnvBase(EnvBase):
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Close the env and hand its compiled simulators to the next env built with the same configuration.
 
-        A closed env whose pool was handed on refuses to step. The pool is not handed on while
-        something else holds it (``env.pool`` kept in a variable, a policy
-        built on it): it then goes with its last holder.
+        A closed env whose pool was handed on refuses to step. The pool is not
+        handed on while something else holds it (``env.pool`` kept in a
+        variable, a policy built on it): it then goes with its last holder.
         """
         pool = self.__dict__.get("pool")
         # refs to the pool: the env's attribute, this local and getrefcount's argument

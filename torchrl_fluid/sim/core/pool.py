@@ -11,10 +11,11 @@ and its resampling function.
 
 Taichi compiles a simulator's kernels for each instance (its fields are part of
 the compiled code), which costs seconds per simulator on a CPU. A pool that is
-done (:meth:`SimulatorPoolBase.release`, called when its env is closed, or
-the pool collected) hands its simulators to the next pool of the same configuration in
-the process, reset to default scenes, so building env after env of one
-configuration (evaluation sweeps, checks during training, tests) compiles once.
+done (:meth:`SimulatorPoolBase.release`, called when its env is closed, or the
+pool collected) hands its simulators to the next pool of the same
+configuration in the process, reset to default scenes, so building env after
+env of one configuration (evaluation sweeps, checks during training, tests)
+compiles once.
 """
 from __future__ import annotations
 
