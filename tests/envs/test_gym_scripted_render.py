@@ -1,4 +1,6 @@
 """gymnasium ids, the scripted baseline through the evaluation protocol, rendering and recording."""
+import weakref
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -29,6 +31,10 @@ def test_gymnasium_check_env(gym_id):
     assert truncated and not terminated and total_steps == 6
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         env.step(np.zeros(2, np.float32))
+    # closing the gymnasium env closes the TorchRL env under it, which hands its simulator on
+    pool = weakref.ref(env.unwrapped.env.pool)  # a strong reference here would keep the pool from being handed on
+    env.close()
+    assert env.unwrapped.env.is_closed and pool().released
 
 
 def test_gymnasium_reset_options_set_the_task():

@@ -232,8 +232,11 @@ def test_bad_tasks_names_and_ranges_raise():
     with pytest.raises(ValueError, match=r"'solver' is part of the simulator distribution: "
                                          r"pass distribution=\{\"solvers\": \(\"sph\",\)\}"):
         make_env("Scoop2D", solver="sph")
-    with pytest.raises(ValueError, match=r"'resolution' is part of the simulator distribution"):
+    with pytest.raises(ValueError, match=r"'resolution' is part of the simulator distribution: "
+                                         r"pass distribution=\{\"resolutions\": \(80,\)\}"):
         make_env("Balance3D", resolution=80)
+    with pytest.raises(ValueError, match=r"'solver': the 3D benchmarks have one solver"):
+        make_env("Balance3D", solver="sph")
     with pytest.raises(ValueError, match="low <= high"):
         make_env("Scoop2D", distribution={"ranges": {"gravity": (50.0, 10.0)}})
     with pytest.raises(ValueError, match="unknown range 'softness'"):

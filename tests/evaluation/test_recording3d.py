@@ -119,11 +119,14 @@ def test_record_episode_writes_an_mp4_of_the_falling_balls(env, tmp_path, monkey
     assert changed.sum() > 0 and not (changed & ~_disc_mask(first.shape, centres, radius_px + 2)).any()
 
 
-@pytest.mark.parametrize("name", ["MusicPlayer3D"])  # Juggle3D's scene is Balance3D's, drawn by the same renderer
-def test_record_episode_on_the_other_3d_benchmarks(name, tmp_path):
-    # the music player's scripts must fit the episode: a first note at 0 s whose 0.15 s window closes by step 30
-    steps, extra = (30, dict(note_start=0.0)) if name == "MusicPlayer3D" else (3, {})
-    env = make_env(name, batch_size=1, seed=0, max_steps=steps, **SMALL, **extra)
+def test_record_episode_of_the_music_player(tmp_path):
+    """The music player's keys and strainer are recorded too.
+
+    Juggle3D's scene is Balance3D's, drawn by the same renderer, so it needs no case of its own.
+    """
+    # its scripts must fit the episode: a first note at 0 s whose 0.15 s window closes by step 30
+    name, steps = "MusicPlayer3D", 30
+    env = make_env(name, batch_size=1, seed=0, max_steps=steps, note_start=0.0, **SMALL)
     gen = torch.Generator().manual_seed(0)
 
     def random_policy(td):

@@ -113,3 +113,7 @@ class FluidGymEnv(gym.Env):
         if self.render_mode == "rgb_array":
             return self.env.render(0)
         return None
+
+    def close(self):
+        """Close the TorchRL env: its compiled simulator goes to the next env of the same configuration."""
+        self.env.close(raise_if_closed=False)

@@ -39,25 +39,33 @@ def _valid_names() -> str:
     return f"{sorted(ENVS_2D)} (2D), {sorted(ENVS_3D)} (3D)"
 
 
-#: Options users pass at the top level that belong to the simulator distribution, with where they go.
+#: Options users pass at the top level that belong to the simulator distribution, with where they go
+#: (the example resolution is a valid one of the env's dimension: 2D grids of 64+, 3D multiples of 5).
 _DISTRIBUTION_HINTS = {
     "solver": 'distribution={"solvers": ("sph",)}',
     "solvers": 'distribution={"solvers": ("mpm", "sph")}',
-    "resolution": 'distribution={"resolutions": (64,)}',
-    "resolutions": 'distribution={"resolutions": (128, 160)}',
+    "resolution": 'distribution={{"resolutions": ({res},)}}',
+    "resolutions": 'distribution={{"resolutions": ({res},)}}',
     "ranges": 'distribution={"ranges": {"gravity": (10.0, 30.0)}}',
     "fixed": 'distribution={"fixed": {"gravity": 9.8}}',
     "gravity": 'distribution={"fixed": {"gravity": 9.8}} (or "ranges" to draw it)',
     "stiffness": 'distribution={"fixed": {"stiffness": 800.0}} (or "ranges" to draw it)',
     "density_ratio": 'distribution={"fixed": {"density_ratio": 0.8}} (or "ranges" to draw it)',
-    "ball_radius": 'distribution={"fixed": {"ball_radius": 0.04}} (or "ranges" to draw it)',
+    "ball_radius": 'distribution={"fixed": {"ball_radius": 0.06}} (or "ranges" to draw it)',
 }
 
 
-def _hints(unknown: list[str]) -> str:
+def _hints(unknown: list[str], three_d: bool) -> str:
     """Where the distribution's options go, for the unknown keys that are one of them."""
-    lines = [f"{key!r} is part of the simulator distribution: pass {_DISTRIBUTION_HINTS[key]}"
-             for key in unknown if key in _DISTRIBUTION_HINTS]
+    lines = []
+    for key in unknown:
+        if key in ("solver", "solvers") and three_d:
+            lines.append(f"{key!r}: the 3D benchmarks have one solver (3D MLS-MPM)")
+        elif key in _DISTRIBUTION_HINTS:
+            where = _DISTRIBUTION_HINTS[key]
+            if "{res}" in where:
+                where = where.format(res=80 if three_d else 64)
+            lines.append(f"{key!r} is part of the simulator distribution: pass {where}")
     return "".join(f"; {line}" for line in lines)
 
 
@@ -84,5 +92,6 @@ def make_env(name: str, batch_size: int = 1, seed: int | None = None, **override
     valid = _valid_keys(cls)
     unknown = sorted(set(overrides) - set(valid))
     if unknown:
-        raise ValueError(f"unknown option(s) {unknown} for {name}; valid keys: {valid}{_hints(unknown)}")
+        raise ValueError(f"unknown option(s) {unknown} for {name}; valid keys: {valid}"
+                         f"{_hints(unknown, three_d=name in ENVS_3D)}")
     return cls(batch_size, seed=seed, **overrides)
