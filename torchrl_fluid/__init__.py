@@ -30,7 +30,8 @@ def _register_gym_ids() -> None:
         return
     for name, gym_id in GYM_IDS.items():
         if gym_id not in gymnasium.registry:
-            gymnasium.register(id=gym_id, entry_point="torchrl_fluid.envs.gym:FluidGymEnv", kwargs={"name": name})
+            gymnasium.register(id=gym_id, entry_point="torchrl_fluid.envs.gym:FluidGymEnv",
+                               vector_entry_point="torchrl_fluid.envs.gym_vector:FluidVectorEnv", kwargs={"name": name})
 
 
 _register_gym_ids()

@@ -13,6 +13,8 @@ from .base3d import FluidSpoutEnv3D
 from .common import FluidEnvBase
 from .distribution import SimulatorDistribution
 from .distribution3d import SimulatorDistribution3D
+from .gym import FluidGymEnv
+from .gym_vector import FluidVectorEnv
 from .juggle import Juggle3D
 from .music import MELODIES, MusicScript, load_melody
 from .music_player import MusicPlayer3D
@@ -31,5 +33,5 @@ __all__ = [
     "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS", "ENVS_2D", "ENVS_3D",
     "ScoopRewardConfig", "SCOOP_REWARD", "TARGETED_SCOOP_REWARD", "scoop_reward", "targeted_scoop_reward",
     "ScriptedScoopPolicy", "DEFAULT_BALL_KEYS", "reorder_by_task", "task_order",
-    "Juggle3D",
+    "Juggle3D", "FluidGymEnv", "FluidVectorEnv",
 ]

@@ -1,12 +1,15 @@
-"""gymnasium faces of the benchmarks: one scene, numpy in and out.
+"""gymnasium face of the benchmarks: one scene, numpy in and out.
 
 Registered on ``import torchrl_fluid`` as ``torchrl_fluid/Scoop2D-v0``,
-``torchrl_fluid/TargetedScoop2D-v0``, ``torchrl_fluid/Balance3D-v0`` and
+``torchrl_fluid/TargetedScoop2D-v0``, ``torchrl_fluid/Balance3D-v0``,
 ``torchrl_fluid/Juggle3D-v0`` and ``torchrl_fluid/MusicPlayer3D-v0``::
 
     import gymnasium as gym, torchrl_fluid
     env = gym.make("torchrl_fluid/Scoop2D-v0", obs_grid=(64, 64))
     obs, info = env.reset(seed=0)
+
+``gym.make_vec(id, num_envs=B)`` gives the batched vector env of
+:mod:`.gym_vector` (B scenes of one simulator).
 
 Keyword arguments go to the TorchRL env (see :func:`torchrl_fluid.make_env`).
 The observation is a Dict of the env's policy inputs (its ``gym_keys``); the
@@ -34,6 +37,38 @@ def _space(spec) -> spaces.Space:
     return spaces.Box(-np.inf, np.inf, shape, np.float32)
 
 
+def policy_spaces(env) -> tuple[tuple[str, ...], set[str], spaces.Dict, tuple[int, ...]]:
+    """One scene's gymnasium view of a TorchRL benchmark env.
+
+    Returns its observation keys (the env's ``gym_keys``), the keys of those
+    that are bool (MultiBinary, given as int8), the observation Dict space and
+    the action shape.
+    """
+    spec = env.observation_spec
+    keys = tuple(env.gym_keys)
+    binary = {k for k in keys if isinstance(spec[k], Binary)}
+    return keys, binary, spaces.Dict({k: _space(spec[k]) for k in keys}), tuple(env.action_spec.shape[1:])
+
+
+def numpy_observation(td, keys, binary) -> dict:
+    """The observation Dict of all scenes of ``td`` as numpy arrays (bool keys as int8)."""
+    return {k: td[k].numpy().astype(np.int8 if k in binary else np.float32) for k in keys}
+
+
+def info_entries(env, td, keys) -> dict:
+    """Everything but the observation that ``td`` holds for its scenes, as numpy arrays with the scene dim first.
+
+    ``sim_params`` (the drawn simulator), ``step_count``, ``diverged`` and the
+    env's other observation-spec entries that are not policy inputs.
+    """
+    info = {"sim_params": {k: v.numpy() for k, v in td["sim_params"].items()},
+            "step_count": td["step_count"][:, 0].numpy(), "diverged": td["diverged"][:, 0].numpy()}
+    for key in env.observation_spec.keys():
+        if key not in info and key not in keys:
+            info[key] = td[key].numpy()
+    return info
+
+
 class FluidGymEnv(gym.Env):
     """A single-scene gymnasium.Env over a batched TorchRL benchmark env.
 
@@ -59,25 +94,18 @@ class FluidGymEnv(gym.Env):
         ensure_taichi("cpu")
         self.render_mode = render_mode
         self.env = make_env(name, batch_size=1, **kwargs)
-        spec = self.env.observation_spec
-        self._keys = tuple(self.env.gym_keys)
-        self._binary = {k for k in self._keys if isinstance(spec[k], Binary)}
-        self.observation_space = spaces.Dict({k: _space(spec[k]) for k in self._keys})
-        self._action_shape = tuple(self.env.action_spec.shape[1:])
+        self._keys, self._binary, self.observation_space, self._action_shape = policy_spaces(self.env)
         self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, np.float32)
         self._td = None
 
     def _obs(self, td) -> dict:
-        return {k: td[k][0].numpy().astype(np.int8 if k in self._binary else np.float32) for k in self._keys}
+        return {k: v[0] for k, v in numpy_observation(td, self._keys, self._binary).items()}
 
     def _info(self, td) -> dict:
-        sp = td["sim_params"][0]
-        info = {"sim_params": {k: v.numpy() for k, v in sp.items()},
-                "step_count": int(td["step_count"][0, 0]), "diverged": bool(td["diverged"][0, 0])}
-        for key in self.env.observation_spec.keys():
-            if key not in info and key not in self._keys:
-                info[key] = td[key][0].numpy()
-        return info
+        info = info_entries(self.env, td, self._keys)
+        info["sim_params"] = {k: v[0] for k, v in info["sim_params"].items()}
+        info["step_count"], info["diverged"] = int(info["step_count"][0]), bool(info["diverged"][0])
+        return {k: v if k in ("sim_params", "step_count", "diverged") else v[0] for k, v in info.items()}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
