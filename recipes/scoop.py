@@ -37,8 +37,8 @@ from torchrl_fluid.evaluation import comparison_table, evaluate, record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_config, load_checkpoint, make_agent,
                                     make_behaviour_policy, make_buffer, make_collector, make_scripted_policy,
-                                    make_training_env, make_updater, plot_curves, resolve_encoder, rng_state,
-                                    save_checkpoint, set_rng_state)
+                                    make_training_env, make_updater, plot_curves, remote_weights_in_sync,
+                                    resolve_encoder, rng_state, save_checkpoint, set_rng_state, whole_episodes)
 from torchrl_fluid.training.config import ScoopConfig, as_plain, parse
 from torchrl_fluid.training.results import TrainingRun, printable, write_results
 
@@ -106,8 +106,12 @@ def train(hydra_cfg: DictConfig) -> dict:
     prefill_frames = cfg.train.prefill.iterations * frames_per_batch  # demonstrations or random actions
     behaviour, random_frames = make_behaviour_policy(cfg.train.prefill, env, policy, max(prefill_frames - frames, 0),
                                                      bc_weight=cfg.algo.agent.bc_weight or 0.0)
-    collector = make_collector(cfg.collector, env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr), behaviour,
-                               frames_per_batch, remaining, env=env, init_random_frames=random_frames)
+    ray = cfg.collector.kind == "ray"  # Ray workers may run on other machines: the encoder travels in the factory
+    worker_env = env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr, carry_encoder=ray,
+                             arch=cfg.taichi.arch if ray and cfg.collector.gpus_per_worker else "cpu",
+                             num_threads=cfg.collector.cpus_per_worker if ray else 1)
+    collector = make_collector(cfg.collector, worker_env, behaviour, frames_per_batch, remaining, env=env,
+                               init_random_frames=random_frames)
     if ckpt:
         set_rng_state(ckpt["rng"])  # after the collector's construction, which draws from the RNG
     collector.set_seed(iteration_seed(cfg.seed, iteration))
@@ -145,7 +149,9 @@ def train(hydra_cfg: DictConfig) -> dict:
     for batch in (collector if frames < total_frames else ()):  # a finished run only re-evaluates
         collect_s = time.time() - t_collect
         t0 = time.time()
+        delivered = {"collector/workers": batch.shape[0] if batch.ndim == 3 else 1}
         batch = batch.reshape(-1, batch.shape[-1])  # (workers x scenes, steps): one trajectory per row
+        delivered["collector/whole_episodes"] = whole_episodes(batch)
         stats = buffer.extend(batch)
         losses = []
         for _ in range(cfg.train.updates_per_iteration):
@@ -157,6 +163,9 @@ def train(hydra_cfg: DictConfig) -> dict:
         if getattr(behaviour, "active", False) and frames >= prefill_frames:
             behaviour.finish()  # demonstrations done: the learner acts from the next episode on
         collector.update_policy_weights_()  # (carries the switch to multi-process workers)
+        synced = remote_weights_in_sync(collector, behaviour)  # Ray: read back from every worker
+        if synced is not None:
+            delivered["collector/weights_in_sync"] = synced
         returns = batch["next", "reward"].sum(-2).reshape(-1)
         ends = env.episode_metric(batch[:, -1]["next"]).reshape(-1)
         shown = (batch["demonstration"][:, 0].reshape(-1) if "demonstration" in batch.keys()
@@ -167,7 +176,7 @@ def train(hydra_cfg: DictConfig) -> dict:
         metrics.update({
             "train/relabeled": stats["relabeled"],
             "train/buffer_trajectories": len(buffer),
-            "time/collect_s": collect_s, "time/update_s": update_s,
+            "time/collect_s": collect_s, "time/update_s": update_s, **delivered,
         })
         for key in losses[0] if losses else ():
             metrics[f"train/{key}"] = float(np.mean([m[key] for m in losses]))

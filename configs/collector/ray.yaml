@@ -1,4 +1,8 @@
-# torchrl Collector(backend="ray"): workers on a Ray cluster (pip install "ray[default]"; ray start --head ...).
+# TorchRL's RayCollector: num_workers remote workers on a Ray cluster (pip install -e ".[distributed]").
+# docs/training.md "Collectors" gives the head and worker commands of a real cluster.
 kind: ray
-num_workers: 4
-ray_options: {}            # passed to the Ray backend, e.g. {ray_init_config: {address: auto}}
+num_workers: 2
+address: null              # the cluster to join ("auto" on a cluster node, "<head-ip>:6379"); null starts Ray here
+cpus_per_worker: 1         # Ray CPUs per worker; the worker's Taichi runtime runs this many threads
+gpus_per_worker: 0         # Ray GPUs per worker (with env.taichi_arch... see docs/training.md)
+ray_options: null          # more RayCollector kwargs, e.g. collector.ray_options={ray_init_config: {runtime_env: {...}}}

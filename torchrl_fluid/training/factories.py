@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from torchrl.envs import Compose, InitTracker, TransformedEnv
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
 from ..envs import DEFAULT_BALL_KEYS, ScriptedScoopPolicy, make_env as make_benchmark_env
 from ..envs.scripted import TARGET_CHOICE_KEY
-from ..modules import VelocityAEConfig, load_autoencoder, save_autoencoder
+from ..modules import VelocityAEConfig, VelocityAutoencoder, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import pretrain_autoencoder
 from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
@@ -67,7 +68,7 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
     return env_cfg
 
 
-def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path,
+def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path | VelocityAutoencoder,
                       task_representation: bool = True, **overrides) -> TransformedEnv:
     """The env an agent trains and is evaluated on: benchmark env, velocity encoding, task reordering,
     init tracking (the benchmark env alone is :func:`make_base_env`, by name :func:`torchrl_fluid.make_env`).
@@ -83,7 +84,8 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encod
     controller's, :class:`~torchrl_fluid.transforms.ResidualAction`.
     """
     base = make_base_env(env_cfg, batch_size, seed, **overrides)
-    transforms = [VelocityEncoding(str(encoder_path), drop_input=True)]
+    encoder = encoder_path if isinstance(encoder_path, VelocityAutoencoder) else str(encoder_path)
+    transforms = [VelocityEncoding(encoder, drop_input=True)]
     if task_representation:
         transforms.append(TaskReorder(REORDER_KEYS))
     transforms.append(InitTracker())
@@ -116,16 +118,25 @@ def uses_residual(env) -> bool:
     return any(isinstance(t, ResidualAction) for t in transforms)
 
 
-def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True):
-    """A picklable zero-argument constructor of :func:`make_training_env` (for multi-process collectors)."""
-    return functools.partial(_build_in_worker, _plain(env_cfg), batch_size, seed, str(encoder_path), task_representation)
+def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True,
+                *, arch: str = "cpu", num_threads: int = 1, carry_encoder: bool = False):
+    """A picklable zero-argument constructor of :func:`make_training_env` (for multi-process and Ray collectors).
+
+    The worker starts its own Taichi runtime on ``arch`` with ``num_threads``
+    threads. ``carry_encoder`` puts the velocity encoder's weights in the
+    constructor itself, for workers on other machines, where the run folder's
+    encoder file does not exist.
+    """
+    encoder = load_autoencoder(encoder_path) if carry_encoder else str(encoder_path)
+    return functools.partial(_build_in_worker, _plain(env_cfg), batch_size, seed, encoder, task_representation,
+                             arch, int(num_threads))
 
 
-def _build_in_worker(env_cfg, batch_size, seed, encoder_path, task_representation):
+def _build_in_worker(env_cfg, batch_size, seed, encoder, task_representation, arch="cpu", num_threads=1):
     from ..sim import init_taichi
 
-    init_taichi("cpu", num_threads=1)  # a worker process starts its own Taichi runtime
-    return make_training_env(env_cfg, batch_size, seed, encoder_path, task_representation)
+    init_taichi(arch, num_threads=num_threads)  # a worker process starts its own Taichi runtime
+    return make_training_env(env_cfg, batch_size, seed, encoder, task_representation)
 
 
 # ------------------------------------------------------------------ encoder
@@ -209,15 +220,17 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     ``collector.kind``: ``"single"`` (one process, the default; ``env`` is
     used as is), ``"multi"`` (``MultiSyncCollector`` over ``num_workers``
     processes, each building its env with ``env_fn``) or ``"ray"``
-    (``Collector(backend="ray")`` for a Ray cluster; needs ``ray``).
-    Every batch starts from a reset (``reset_at_each_iter``), so batches are
-    complete trajectories and a resumed run can reseed the next batch.
+    (:func:`make_ray_collector`: ``RayCollector`` over ``num_workers`` Ray
+    workers; needs ``ray``). The workers' batches are stacked: (workers, B,
+    max_steps). Every batch starts from a reset (``reset_at_each_iter``), so
+    batches are complete trajectories and a resumed run can reseed the next batch.
     The workers of ``"multi"`` hold their own copy of the policy's weights
     and buffers and take the learner's only at ``update_policy_weights_()``
     (TorchRL's atomic shared-memory scheme), so an episode is never acted by
-    a network half-way through an optimiser step. The collector leaves the
-    env's transforms as they are (the env factory adds the InitTracker).
-    ``kwargs`` go to the TorchRL collector (e.g. ``init_random_frames``).
+    a network half-way through an optimiser step; Ray workers, too, take them
+    only then. The collector leaves the env's transforms as they are (the env
+    factory adds the InitTracker). ``kwargs`` go to the TorchRL collector
+    (e.g. ``init_random_frames``).
     """
     from torchrl.collectors import Collector, MultiSyncCollector
     from torchrl.weight_update import SharedMemWeightSyncScheme
@@ -232,12 +245,79 @@ def make_collector(collector_cfg: Mapping, env_fn, policy, frames_per_batch: int
     if kind == "multi":
         atomic = {"weight_sync_schemes": {"policy": SharedMemWeightSyncScheme(atomic=True)}}
         return MultiSyncCollector([env_fn] * workers, policy, **(atomic | common))
-    try:  # kind == "ray" (the config allows no other)
+    return make_ray_collector(cfg, env_fn, policy, **common)
+
+
+def make_ray_collector(cfg: CollectorConfig, env_fn, policy, *, auto_register_policy_transforms: bool = False,
+                       **common):
+    """TorchRL's ``RayCollector`` over ``cfg.num_workers`` Ray workers, synchronous (one batch from each).
+
+    Joins the cluster at ``cfg.address`` or starts Ray on this machine (with at
+    least the CPUs the workers ask for, so that they are scheduled on a small
+    machine too); each worker is a Ray actor with ``cpus_per_worker`` CPUs and
+    ``gpus_per_worker`` GPUs. ``cfg.ray_options`` adds RayCollector keyword
+    arguments; its ``ray_init_config``, ``remote_configs`` and
+    ``collector_kwargs`` are merged over the ones made here. (TorchRL's
+    ``Collector(backend="ray")`` hands single-collector options such as
+    ``auto_register_policy_transforms`` to RayCollector, which takes them only
+    inside ``collector_kwargs``; this builds RayCollector directly.)
+    """
+    try:
         import ray  # noqa: F401
     except ImportError as exc:
-        raise ValueError("collector.kind=ray needs the 'ray' package (pip install 'ray[default]'); "
+        raise ValueError("collector.kind=ray needs the 'ray' package (pip install -e '.[distributed]'); "
                          "use collector=single or collector=multi on one machine") from exc
-    return Collector([env_fn] * workers, policy, backend="ray", backend_options=dict(cfg.ray_options), **common)
+    from torchrl.collectors.distributed import RayCollector
+
+    workers = cfg.num_workers
+    extra = dict(cfg.ray_options or {})
+    ray_init = {"address": cfg.address}
+    if cfg.address is None:  # a Ray started here: enough CPUs for every worker, no dashboard
+        ray_init |= {"num_cpus": max(os.cpu_count() or 1, workers * cfg.cpus_per_worker), "include_dashboard": False}
+    ray_init |= dict(extra.pop("ray_init_config", None) or {})
+    remote = {"num_cpus": cfg.cpus_per_worker, "num_gpus": cfg.gpus_per_worker} | dict(extra.pop("remote_configs", None) or {})
+    collector_kwargs = ({"auto_register_policy_transforms": auto_register_policy_transforms}
+                        | dict(extra.pop("collector_kwargs", None) or {}))
+    return RayCollector([env_fn] * workers, policy, num_collectors=workers, sync=True, ray_init_config=ray_init,
+                        remote_configs=remote, collector_kwargs=collector_kwargs, **(common | extra))
+
+
+def whole_episodes(batch) -> int:
+    """How many rows of a collected (N, T) batch are one whole episode, done at its last step only.
+
+    A row is whole when its ``("next", "step_count")`` runs 1 to T (the
+    benchmark envs), or, for envs without a step count, when it carries one
+    trajectory id (the collector's ``("collector", "traj_ids")``) throughout.
+    """
+    n, horizon = batch.shape[0], batch.shape[1]
+    done = batch.get(("next", "done")).reshape(n, horizon)
+    whole = done[:, -1] & ~done[:, :-1].any(-1)
+    count = batch.get(("next", "step_count"), None)
+    if count is not None:
+        whole &= (count.reshape(n, horizon) == torch.arange(1, horizon + 1, dtype=count.dtype)).all(-1)
+    else:
+        ids = batch.get(("collector", "traj_ids")).reshape(n, horizon)
+        whole &= (ids == ids[:, :1]).all(-1)
+    return int(whole.sum())
+
+
+def remote_weights_in_sync(collector, policy) -> float | None:
+    """The fraction of a Ray collector's workers whose policy holds ``policy``'s weights now (None: not Ray).
+
+    Reads each worker's policy state over Ray: a check that
+    ``update_policy_weights_()`` reached every worker.
+    """
+    from torchrl.collectors.distributed import RayCollector
+
+    if not isinstance(collector, RayCollector):
+        return None
+    mine = {k: v for k, v in policy.state_dict().items() if isinstance(v, torch.Tensor)}
+    synced = 0
+    states = collector.state_dict()
+    for state in states:
+        theirs = state.get("policy_state_dict", {})
+        synced += all(k in theirs and torch.equal(theirs[k].cpu(), v.cpu()) for k, v in mine.items())
+    return synced / len(states)
 
 
 def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int, bc_weight: float = 0.0):

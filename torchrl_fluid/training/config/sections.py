@@ -146,11 +146,22 @@ class BufferConfig:
 
 @frozen
 class CollectorConfig:
-    """``collector``: one process, TorchRL's MultiSyncCollector or a Ray cluster."""
+    """``collector``: one process, TorchRL's MultiSyncCollector or a Ray cluster.
+
+    The Ray keys (``kind: ray``): ``address`` of the cluster to join (None
+    starts Ray on this machine), the CPUs and GPUs Ray gives each worker (its
+    Taichi runtime runs ``cpus_per_worker`` threads) and ``ray_options``,
+    further keyword arguments of TorchRL's ``RayCollector`` (its
+    ``ray_init_config`` and ``remote_configs`` are merged over the ones the
+    other keys make).
+    """
 
     kind: str = option("single", choices=COLLECTORS)
     num_workers: int = option(2, ge=1)
-    ray_options: dict = option({})
+    address: str | None = None
+    cpus_per_worker: int = option(1, ge=1)
+    gpus_per_worker: float = option(0.0, ge=0)
+    ray_options: dict | None = None
 
 
 @frozen
