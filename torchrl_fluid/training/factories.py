@@ -278,8 +278,10 @@ def make_ray_collector(cfg: CollectorConfig, env_fn, policy, *, auto_register_po
     remote = {"num_cpus": cfg.cpus_per_worker, "num_gpus": cfg.gpus_per_worker} | dict(extra.pop("remote_configs", None) or {})
     collector_kwargs = ({"auto_register_policy_transforms": auto_register_policy_transforms}
                         | dict(extra.pop("collector_kwargs", None) or {}))
-    return RayCollector([env_fn] * workers, policy, num_collectors=workers, sync=True, ray_init_config=ray_init,
-                        remote_configs=remote, collector_kwargs=collector_kwargs, **(common | extra))
+    collector = RayCollector([env_fn] * workers, policy, num_collectors=workers, sync=True, ray_init_config=ray_init,
+                             remote_configs=remote, collector_kwargs=collector_kwargs, **(common | extra))
+    collector.update_policy_weights_()  # starts the weight sync from the learner's policy before the first batch
+    return collector
 
 
 def whole_episodes(batch) -> int:
