@@ -10,6 +10,7 @@ num_simulators: 20
 trials: 3
 seed: 12345
 batch_size: 4
+protocol: continual        # continual: a simulator's trials in turn, z carried over (the paper); episode: fresh z each
 settings: [train, res512, sph]   # which of `setting_overrides` to run (a list: an override replaces it)
 setting_overrides:         # name -> distribution overrides of the checkpoint's (or env's) own
   train: {}

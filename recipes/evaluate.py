@@ -49,7 +49,7 @@ def main(hydra_cfg: DictConfig) -> None:
             policy = agent.policy(online=True)
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 results.append(evaluate(env, policy, cfg.num_simulators, cfg.trials, cfg.seed,
-                                        label=f"{label} [{setting}]", progress=cfg.progress))
+                                        label=f"{label} [{setting}]", progress=cfg.progress, protocol=cfg.protocol))
                 if cfg.video:
                     record_episode(env, policy, run_dir / "videos" / f"{label}_{setting}.mp4")
         if cfg.scripted:
@@ -60,7 +60,7 @@ def main(hydra_cfg: DictConfig) -> None:
             env = make_base_env(env_cfg, B, cfg.seed)
             policy = make_scripted_policy(env)
             results.append(evaluate(env, policy, cfg.num_simulators, cfg.trials, cfg.seed,
-                                    label=f"scripted [{setting}]", progress=cfg.progress))
+                                    label=f"scripted [{setting}]", progress=cfg.progress, protocol=cfg.protocol))
             if cfg.video:
                 record_episode(env, policy, run_dir / "videos" / f"scripted_{setting}.mp4")
     # results.md and results.json: each trained controller paired with the scripted one on each setting's simulators

@@ -119,7 +119,8 @@ def train(hydra_cfg: DictConfig) -> dict:
 
     def run_protocol(num_simulators, trials, label, pol, env_=eval_env, seed=cfg.evaluation.seed):
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            return evaluate(env_, pol, num_simulators=num_simulators, trials=trials, seed=seed, label=label)
+            return evaluate(env_, pol, num_simulators=num_simulators, trials=trials, seed=seed, label=label,
+                            protocol=cfg.evaluation.protocol)
 
     # the checks draw validation simulators (train.eval_seed), never the final protocol's, so keeping the
     # best-checked controller (train.keep_best) selects a model without looking at the test simulators

@@ -52,21 +52,25 @@ def start_layouts(td: TensorDictBase) -> dict[str, torch.Tensor]:
 
 
 @torch.no_grad()
-def protocol_start_layouts(env, num_simulators: int = 20, trials: int = 3, seed: int = 12345) -> dict[str, torch.Tensor]:
+def protocol_start_layouts(env, num_simulators: int = 20, trials: int = 3, seed: int = 12345,
+                           protocol: str = "continual") -> dict[str, torch.Tensor]:
     """:func:`start_layouts` of every protocol episode, as (num_simulators, trials) tensors
     (the layout of :attr:`EvaluationResult.values`).
 
     The layouts and tasks are those :func:`~torchrl_fluid.evaluation.evaluate` meets with the same env
-    settings, batch size and seed (each reset draws them for the whole batch).
+    settings, batch size, seed and ``protocol`` (each reset draws them for the whole batch).
     """
-    rows = []
-    for batch, td in protocol_resets(env, num_simulators, trials, seed):
-        facts = start_layouts(td)
-        rows.append({k: v[: len(batch)] for k, v in facts.items()})
-    return {k: torch.cat([r[k] for r in rows]).reshape(num_simulators, trials) for k in rows[0]}
+    out = {}
+    for batch, td in protocol_resets(env, num_simulators, trials, seed, protocol=protocol):
+        for key, value in start_layouts(td).items():
+            table = out.setdefault(key, torch.zeros(num_simulators, trials, dtype=value.dtype))
+            for k, (s, t) in enumerate(batch):
+                table[s, t] = value[k]
+    return out
 
 
-def targeted_layout_statistics(env, num_simulators: int = 20, trials: int = 3, seed: int = 12345) -> dict:
+def targeted_layout_statistics(env, num_simulators: int = 20, trials: int = 3, seed: int = 12345,
+                               protocol: str = "continual") -> dict:
     """:func:`start_layouts` over the protocol's episodes (the env's distribution, ``seed``).
 
     Returns the fraction of episodes with both good balls floating
@@ -76,7 +80,7 @@ def targeted_layout_statistics(env, num_simulators: int = 20, trials: int = 3, s
     balls' gap.
     """
     episodes = num_simulators * trials
-    cat = {k: v.flatten() for k, v in protocol_start_layouts(env, num_simulators, trials, seed).items()}
+    cat = {k: v.flatten() for k, v in protocol_start_layouts(env, num_simulators, trials, seed, protocol).items()}
     q = torch.quantile(cat["gap"].float(), torch.tensor([0.25, 0.5, 0.75]))
     return {"episodes": episodes,
             "both_float": round(float(cat["both_float"].float().mean()), 4),

@@ -27,6 +27,8 @@ class EvaluationResult:
     values: torch.Tensor  # (num_simulators, trials)
     simulators: list[dict] = field(default_factory=list)
     label: str = ""
+    #: the episode order it was run under (``protocol.PROTOCOLS``): "continual" or "episode"
+    protocol: str = "continual"
 
     @property
     def mean(self) -> float:
@@ -48,6 +50,7 @@ class EvaluationResult:
         return {"label": self.label, "metric": self.metric_name, "mean": round(self.mean, 4),
                 "std_over_simulators": round(self.std_over_simulators, 4), "stderr": round(self.stderr, 4),
                 "num_simulators": int(self.values.shape[0]), "trials": int(self.values.shape[1]),
+                "protocol": self.protocol,
                 "values": [[round(float(v), 4) for v in row] for row in self.values.tolist()],
                 "simulators": self.simulators}
 
@@ -57,8 +60,10 @@ class EvaluationResult:
         if "values" not in summary:
             raise ValueError(f"the result {summary.get('label', '?')!r} has no per-episode 'values' (written "
                              "before they were kept); rerun its evaluation to pair it with another")
+        # results written before the protocol was named were run with every episode from a fresh context
         return cls(summary["metric"], torch.tensor(summary["values"], dtype=torch.float32),
-                   list(summary.get("simulators", [])), label=summary.get("label", ""))
+                   list(summary.get("simulators", [])), label=summary.get("label", ""),
+                   protocol=summary.get("protocol", "episode"))
 
     def table(self) -> str:
         """A Markdown table: one row per simulator, then the mean +- spread (:func:`simulator_table`)."""
@@ -79,6 +84,8 @@ def _unpairable(a: EvaluationResult, b: EvaluationResult) -> str:
                 "run both with the same protocol")
     if a.simulators != b.simulators:
         return "they were evaluated on different simulators (another protocol seed, distribution or setting)"
+    if a.protocol != b.protocol and a.values.shape[1] > 1:  # with one trial the two orders are the same
+        return f"they were run under different protocols ({a.protocol!r}, {b.protocol!r}): the trials' layouts differ"
     return ""
 
 

@@ -42,10 +42,11 @@ def simulator_table(result: "EvaluationResult") -> str:
 
 def comparison_table(results: list["EvaluationResult"]) -> str:
     """Table 6/7 form: one row per method with mean and spread."""
-    lines = ["| method | metric | mean | std over simulators | simulators x trials |", "|---|---|---|---|---|"]
+    lines = ["| method | metric | mean | std over simulators | simulators x trials | protocol |",
+             "|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r.label} | {r.metric_name} | {r.mean:.3f} | {r.std_over_simulators:.3f} | "
-                     f"{r.values.shape[0]} x {r.values.shape[1]} |")
+                     f"{r.values.shape[0]} x {r.values.shape[1]} | {r.protocol} |")
     return "\n".join(lines)
 
 
@@ -65,11 +66,12 @@ def results_markdown(rows: list[dict]) -> str:
 
     The training budget stands beside the score, so runs of unequal length are not compared unawares.
     """
-    lines = ["| method | metric | mean | std over simulators | stderr | simulators x trials | frames | train hours |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| method | metric | mean | std over simulators | stderr | simulators x trials | frames | train hours "
+             "| protocol |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         frames = f"{r['frames']:,}" if r.get("frames") is not None else "-"
         hours = f"{r['train_hours']:.2f}" if r.get("train_hours") is not None else "-"
         lines.append(f"| {r['label']} | {r['metric']} | {r['mean']:.3f} | {r['std_over_simulators']:.3f} | "
-                     f"{r.get('stderr', float('nan')):.3f} | {r['num_simulators']} x {r['trials']} | {frames} | {hours} |")
+                     f"{r.get('stderr', float('nan')):.3f} | {r['num_simulators']} x {r['trials']} | {frames} | {hours} "
+                     f"| {r.get('protocol', 'episode')} |")
     return "\n".join(lines)

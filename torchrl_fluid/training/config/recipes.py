@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ...evaluation.protocol import PROTOCOLS
 from .schema import option, section
 from .sections import (AlgoConfig, BufferConfig, CollectorConfig, EncoderConfig, EnvConfig, EvaluationConfig,
                        LoggerConfig, TaichiConfig, TrainConfig, VideoConfig, demonstration_problem,
@@ -63,6 +64,7 @@ class EvaluateConfig:
     trials: int = option(ge=1)
     seed: int
     batch_size: int = option(ge=1)
+    protocol: str = option("continual", choices=PROTOCOLS)
     settings: tuple[str, ...] = option(nonempty=True)
     setting_overrides: dict[str, dict]
     video: bool = True

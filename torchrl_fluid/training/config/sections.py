@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from ...envs import ENVS_2D, SimulatorDistribution
 from ...envs.scripted import CHOICE_MODES
+from ...evaluation.protocol import PROTOCOLS
 from ..logger import BACKENDS, WANDB_MODES
 from .schema import option, section
 
@@ -244,6 +245,7 @@ class EvaluationConfig:
     trials: int = option(ge=1)
     seed: int
     batch_size: int = option(ge=1)
+    protocol: str = option("continual", choices=PROTOCOLS)
     scripted: bool = True
     ranges: str = option("train", choices=EVALUATION_RANGES)
     transfer: tuple[dict, ...] = ()
