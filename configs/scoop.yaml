@@ -37,6 +37,7 @@ resume: true               # continue from <run dir>/checkpoint.pt when it exist
 train:
   env_batch_size: 8        # scenes simulated together; one episode each per iteration
   total_frames: 400000     # env steps over all scenes (each iteration collects env_batch_size x max_steps)
+  simulator_set: null      # null: a fresh simulator every episode; N: one of N drawn once (the paper: 20)
   prefill:                 # the first iterations' behaviour policy, which fills the buffer
     policy: scripted       # scripted: the scripted controller + noise (demonstrations; with env.residual, the
                            # zero correction + noise); random: uniform actions (the paper)

@@ -80,7 +80,7 @@ def train(hydra_cfg: DictConfig) -> dict:
     encoder_path = resolve_encoder(cfg.encoder, cfg.env, run_dir, cfg.seed)
     task_repr = cfg.algo.task_representation
     B = cfg.train.env_batch_size
-    env = make_training_env(cfg.env, B, cfg.seed, encoder_path, task_repr)
+    env = make_training_env(cfg.env, B, cfg.seed, encoder_path, task_repr, simulator_set=cfg.train.simulator_set)
     agent = make_agent(cfg.algo, env)
     updater = make_updater(agent)  # Adam, soft target update, critic warm-up
     buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
@@ -109,7 +109,8 @@ def train(hydra_cfg: DictConfig) -> dict:
     ray = cfg.collector.kind == "ray"  # Ray workers may run on other machines: the encoder travels in the factory
     worker_env = env_factory(cfg.env, B, cfg.seed, encoder_path, task_repr, carry_encoder=ray,
                              arch=cfg.taichi.arch if ray and cfg.collector.gpus_per_worker else "cpu",
-                             num_threads=cfg.collector.cpus_per_worker if ray else 1)
+                             num_threads=cfg.collector.cpus_per_worker if ray else 1,
+                             simulator_set=cfg.train.simulator_set)
     collector = make_collector(cfg.collector, worker_env, behaviour, frames_per_batch, remaining, env=env,
                                init_random_frames=random_frames)
     if ckpt:

@@ -144,3 +144,27 @@ def test_unknown_option_is_a_clear_error():
 
     with pytest.raises(MissingConfigException, match="algo"):
         compose(config_name="scoop", overrides=["algo=ppo"])
+
+
+@pytest.mark.parametrize("config_name", ["scoop", "targeted_scoop"])
+def test_paper_preset_is_the_papers_settings(config_name):
+    cfg = compose(config_name=config_name, overrides=["experiment=paper"])
+    parse(ScoopConfig, cfg)
+    env, train = cfg.env, cfg.train
+    assert list(env.distribution.resolutions) == [128, 144, 160, 176, 192]  # Table 2: 128^2 ~ 192^2
+    assert list(env.obs_grid) == [128, 128] and env.max_steps == 150 and env.residual is None
+    assert cfg.encoder.num_fields == 80000  # section 5
+    assert train.env_batch_size == 15 and train.updates_per_iteration == 2000  # Table 9
+    assert train.simulator_set == 20  # appendix A
+    assert train.prefill.policy == "random" and train.prefill.demo_scenes == 0
+    agent = cfg.algo.agent
+    assert list(agent.actor_cells) == [300] * 3 and list(agent.critic_cells) == [300] * 3  # Table 5
+    assert list(agent.encoder_cells) == [200] * 3 and agent.bc_weight == 0.0
+    assert cfg.taichi.arch == "cuda" and cfg.evaluation.protocol == "continual"
+    assert [dict(t) for t in cfg.evaluation.transfer] == [{"resolutions": [512]}, {"solvers": ["sph"]}]
+    assert cfg.env.name == {"scoop": "Scoop2D", "targeted_scoop": "TargetedScoop2D"}[config_name]
+    # every value the paper gives is cited in the preset, every other one marked "not given"
+    text = (CONFIGS / "experiment" / "paper.yaml").read_text()
+    lines = [line for line in text.splitlines() if ":" in line and not line.lstrip().startswith("#")
+             and not line.rstrip().endswith(":")]
+    assert all("#" in line for line in lines), [line for line in lines if "#" not in line]

@@ -11,7 +11,9 @@ specs, their action scaling and their observation:
 * partial reset over the ``"_reset"`` flags (only the flagged scenes are
   redrawn; the others keep their state and keep evolving untouched);
 * the next simulators, either drawn or given with :meth:`set_next_simulators`
-  (the evaluation protocol replays the same unseen simulators);
+  (the evaluation protocol replays the same unseen simulators); with
+  :meth:`use_simulator_set` they are drawn from a set drawn once (the paper
+  trains on 20 simulators);
 * seeding: one generator for parameters, layouts and tasks;
 * the task: drawn per episode, fixed with :meth:`set_task`, or given in the
   reset tensordict under :attr:`task_key`; checked by :meth:`_check_task`;
@@ -74,6 +76,7 @@ class FluidEnvBase(EnvBase):
         self._generator.manual_seed(int(torch.empty((), dtype=torch.int64).random_().item()) if seed is None else int(seed))
         self._fixed_task: torch.Tensor | None = None
         self._next_simulators = None
+        self._simulator_set = None  # (params, variant) of the set each episode draws from, or None
         self._step_count = torch.zeros(batch_size, 1, dtype=torch.int64)
         self.divergences: list[dict] = []
 
@@ -124,8 +127,35 @@ class FluidEnvBase(EnvBase):
             return params, variant
         return self._draw_params(n)
 
+    def use_simulator_set(self, size: int | None, seed: int = 0) -> None:
+        """Draw each new episode's simulator from ``size`` simulators drawn once with ``seed`` (None: no set).
+
+        The paper trains on a fixed set ("we sample from 20 simulators", its
+        appendix A); without a set every episode draws a fresh simulator from
+        the distribution. The set holds physical parameters and the solver and
+        resolution; layouts and tasks are still drawn per episode. Simulators
+        given with :meth:`set_next_simulators` (the evaluation protocol's
+        unseen ones) take precedence.
+        """
+        if size is None:
+            self._simulator_set = None
+            return
+        if not isinstance(size, int) or isinstance(size, bool) or size < 1:
+            raise ValueError(f"the simulator set's size must be an int >= 1 or None; got {size!r}")
+        gen = torch.Generator().manual_seed(int(seed))
+        self._simulator_set = self.distribution.sample(size, self.num_balls, self.num_balls, generator=gen)
+
+    @property
+    def simulator_set(self):
+        """The (params, variant) of the set :meth:`use_simulator_set` drew, or None."""
+        return self._simulator_set
+
     def _draw_params(self, n: int):
-        """Draw ``n`` scenes' (params, variant) from the distribution with the env's generator."""
+        """``n`` scenes' (params, variant): from the simulator set if there is one, else the distribution."""
+        if self._simulator_set is not None:
+            params, variant = self._simulator_set
+            rows = torch.randint(params.n, (n,), generator=self._generator)
+            return params.index(rows), variant[rows]
         return self.distribution.sample(n, self.num_balls, self.num_balls, generator=self._generator)
 
     # ------------------------------------------------------------------ tasks

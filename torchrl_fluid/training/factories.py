@@ -69,7 +69,8 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
 
 
 def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path | VelocityAutoencoder,
-                      task_representation: bool = True, **overrides) -> TransformedEnv:
+                      task_representation: bool = True, simulator_set: int | None = None,
+                      **overrides) -> TransformedEnv:
     """The env an agent trains and is evaluated on: benchmark env, velocity encoding, task reordering,
     init tracking (the benchmark env alone is :func:`make_base_env`, by name :func:`torchrl_fluid.make_env`).
 
@@ -82,8 +83,11 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encod
     ``env_cfg["residual"]`` (``{"base": "scripted", "scale": s}``; None or
     absent: off) makes the agent's action a correction of the scripted
     controller's, :class:`~torchrl_fluid.transforms.ResidualAction`.
+    ``simulator_set`` (``train.simulator_set``): each episode's simulator is
+    one of that many drawn once with ``seed`` (the paper's 20), not a fresh draw.
     """
     base = make_base_env(env_cfg, batch_size, seed, **overrides)
+    base.use_simulator_set(simulator_set, seed=0 if seed is None else seed)
     encoder = encoder_path if isinstance(encoder_path, VelocityAutoencoder) else str(encoder_path)
     transforms = [VelocityEncoding(encoder, drop_input=True)]
     if task_representation:
@@ -119,7 +123,8 @@ def uses_residual(env) -> bool:
 
 
 def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path, task_representation: bool = True,
-                *, arch: str = "cpu", num_threads: int = 1, carry_encoder: bool = False):
+                *, arch: str = "cpu", num_threads: int = 1, carry_encoder: bool = False,
+                simulator_set: int | None = None):
     """A picklable zero-argument constructor of :func:`make_training_env` (for multi-process and Ray collectors).
 
     The worker starts its own Taichi runtime on ``arch`` with ``num_threads``
@@ -129,14 +134,15 @@ def env_factory(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_pat
     """
     encoder = load_autoencoder(encoder_path) if carry_encoder else str(encoder_path)
     return functools.partial(_build_in_worker, _plain(env_cfg), batch_size, seed, encoder, task_representation,
-                             arch, int(num_threads))
+                             arch, int(num_threads), simulator_set)
 
 
-def _build_in_worker(env_cfg, batch_size, seed, encoder, task_representation, arch="cpu", num_threads=1):
+def _build_in_worker(env_cfg, batch_size, seed, encoder, task_representation, arch="cpu", num_threads=1,
+                     simulator_set=None):
     from ..sim import init_taichi
 
     init_taichi(arch, num_threads=num_threads)  # a worker process starts its own Taichi runtime
-    return make_training_env(env_cfg, batch_size, seed, encoder, task_representation)
+    return make_training_env(env_cfg, batch_size, seed, encoder, task_representation, simulator_set=simulator_set)
 
 
 # ------------------------------------------------------------------ encoder

@@ -219,6 +219,7 @@ class TrainConfig:
 
     env_batch_size: int = option(ge=1)
     total_frames: int = option(ge=1)
+    simulator_set: int | None = option(None, ge=1)  # None: a fresh simulator every episode
     prefill: PrefillConfig = section(PrefillConfig)
     updates_per_iteration: int = option(ge=0)
     num_trajectories: int = option(ge=1)
