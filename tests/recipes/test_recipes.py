@@ -103,6 +103,20 @@ def targeted_run(work, encoder) -> Run:
                       "train.eval_every=0", config_name="targeted_scoop")
 
 
+@pytest.fixture(scope="module")
+def paper_run(work, encoder) -> Run:
+    """experiment=paper at a CPU size: its own choices (no residual, random start, a set of simulators drawn
+    once, the continual protocol) with the sizes shrunk."""
+    small = ["taichi.arch=cpu", "torch_threads=1", *ENV_TINY, "env.max_steps=10", f"encoder.path={encoder}",
+             "train.env_batch_size=4", "train.total_frames=80", "train.updates_per_iteration=3",
+             "train.simulator_set=3", "train.num_trajectories=4", "train.steps_per_trajectory=2",
+             "algo.agent.actor_cells=[32,32]", "algo.agent.critic_cells=[32,32]", "algo.agent.encoder_cells=[32,32]",
+             "algo.agent.latent_dim=4", "algo.agent.context_length=4", "buffer.capacity=64", "train.eval_every=0",
+             "evaluation.num_simulators=2", "evaluation.trials=2", "evaluation.batch_size=4", "evaluation.transfer=[]",
+             "video.enabled=false", "logger=csv"]
+    return run_recipe("scoop", work / "paper", "experiment=paper", *small)
+
+
 # ------------------------------------------------------------------ pretraining
 def test_pretrain_encoder_recipe_writes_a_loadable_encoder(encoder_run, encoder):
     summary = encoder_run.summary()
@@ -238,6 +252,22 @@ def test_targeted_scoop_without_checks_or_baseline_evaluates_the_last_controller
 
 
 # ------------------------------------------------------------------ evaluation and rendering of the trained run
+def test_paper_preset_runs_end_to_end_at_a_cpu_size(paper_run):
+    summary = paper_run.summary()
+    assert summary["iterations"] == 2 and summary["frames"] == 80
+    kept = json.loads((paper_run.run_dir / "results.json").read_text())
+    assert [r["label"] for r in kept["results"]] == ["meta_sac_paper", "scripted"]
+    assert all(r["protocol"] == "continual" and r["trials"] == 2 for r in kept["results"])
+    assert [(p["a"], p["b"]) for p in kept["paired"]] == [("meta_sac_paper", "scripted")]
+    from torchrl_fluid.training import load_checkpoint
+
+    config = load_checkpoint(paper_run.run_dir / "checkpoint.pt")["config"]
+    assert config["env"].get("residual") is None and config["train"]["prefill"]["policy"] == "random"
+    assert config["train"]["simulator_set"] == 3
+    # no demonstrations: every episode is the learner's (after the random start)
+    assert not (paper_run.run_dir / "csv" / "scalars" / "train" / "demo_return.csv").exists()
+
+
 def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_run):
     run = run_recipe("evaluate", work / "evaluate", f"checkpoints={{tiny: {full_run.run_dir / 'checkpoint.pt'}}}",
                      "num_simulators=2", "trials=1", "settings=[train]")
