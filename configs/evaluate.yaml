@@ -15,7 +15,16 @@ settings: [train, res512, sph]   # which of `setting_overrides` to run (a list: 
 setting_overrides:         # name -> distribution overrides of the checkpoint's (or env's) own
   train: {}
   res512: {resolutions: [512]}
-  sph: {solvers: [sph]}
+  sph: {solvers: [sph]}    # WCSPH at the env's resolution and ranges
+  sph_paper:               # Table 6's WCSPH row: about 54K particles, gravity 30-50, density ratio 0.5-1.0
+    solvers: [sph]
+    resolutions: [216]
+    ranges: {gravity: [30.0, 50.0], density_ratio: [0.5, 1.0]}
+  # the Table 7 sweep (targeted scooping, scripted controller): --config-name sweep_bad_balls
+  bad4: {env: {num_bad: 4}}
+  bad6: {env: {num_bad: 6}}
+  bad8: {env: {num_bad: 8}}
+  bad10: {env: {num_bad: 10}}
 video: true
 progress: true             # print "[evaluate] label: done/total episodes" after each batch
 taichi:

@@ -27,7 +27,21 @@ from torchrl_fluid.evaluation import comparison_table, evaluate, record_episode
 from torchrl_fluid.sim import init_taichi
 from torchrl_fluid.training import load_checkpoint, load_trained, make_base_env, make_scripted_policy
 from torchrl_fluid.training.config import EvaluateConfig, as_plain, parse
+from torchrl_fluid.training.config.sections import split_setting
 from torchrl_fluid.training.results import printable, write_results
+
+
+def refuse_other_ball_counts(checkpoints: dict, settings: dict) -> None:
+    """A trained controller observes the number of balls it was trained with: a setting that changes it
+    (the Table 7 sweep's num_bad) is for the scripted controller only. ValueError before anything runs."""
+    for label, path in checkpoints.items():
+        trained = load_checkpoint(path)["config"]["env"]
+        for name, (_, env_over) in settings.items():
+            changed = {k: v for k, v in env_over.items() if trained.get(k) != v}
+            if changed:
+                raise ValueError(f"setting {name!r} changes {changed} but {label!r} was trained with "
+                                 f"{ {k: trained.get(k) for k in changed} }: a trained controller observes its own "
+                                 "number of balls; evaluate it on its own settings, the sweep with scripted=true")
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="evaluate")
@@ -36,16 +50,17 @@ def main(hydra_cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
     checkpoints = cfg.labelled_checkpoints()
-    settings = {s: cfg.setting_overrides[s] for s in cfg.settings}
+    settings = {s: split_setting(cfg.setting_overrides[s]) for s in cfg.settings}  # (distribution, env) overrides
     B = cfg.batch_size
     for path in checkpoints.values():  # a keep_best run reports best.pt's controller, not checkpoint.pt's
         kept = Path(path).parent / "best.pt"
         if Path(path).name == "checkpoint.pt" and kept.is_file():
             print(f"note: {path} holds the run's last controller; its results.json reports the kept one, {kept}")
     results = []
-    for setting, dist in settings.items():
+    refuse_other_ball_counts(checkpoints, settings)
+    for setting, (dist, env_over) in settings.items():
         for label, path in checkpoints.items():
-            env, agent, _ = load_trained(path, B, distribution=dist, seed=cfg.seed)
+            env, agent, _ = load_trained(path, B, distribution=dist, seed=cfg.seed, env_overrides=env_over)
             policy = agent.policy(online=True)
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 results.append(evaluate(env, policy, cfg.num_simulators, cfg.trials, cfg.seed,
@@ -57,6 +72,7 @@ def main(hydra_cfg: DictConfig) -> None:
             if checkpoints:  # the scripted baseline on the trained runs' env
                 env_cfg = load_checkpoint(next(iter(checkpoints.values())))["config"]["env"]
             env_cfg["distribution"] = {**env_cfg.get("distribution", {}), **dist}
+            env_cfg.update(env_over)
             env = make_base_env(env_cfg, B, cfg.seed)
             policy = make_scripted_policy(env)
             results.append(evaluate(env, policy, cfg.num_simulators, cfg.trials, cfg.seed,

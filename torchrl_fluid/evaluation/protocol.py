@@ -30,6 +30,8 @@ transforms): the protocol uses its ``distribution``, ``set_next_simulators``,
 """
 from __future__ import annotations
 
+import time
+
 import torch
 
 from .statistics import EvaluationResult
@@ -112,6 +114,36 @@ def context_holders(policy) -> list:
 
 
 @torch.no_grad()
+def time_estimate(env, policy, num_simulators: int, trials: int, probe_steps: int = 2) -> dict:
+    """How long :func:`evaluate` will take here, from the measured time of a few control steps.
+
+    Resets the env and takes one step (its compile, which the estimate leaves
+    out) and then ``probe_steps`` timed steps of all B scenes with ``policy``.
+    The estimate is an upper bound: episodes that settle early stop early.
+    (The protocol then reseeds the env and clears the policy's context, so the
+    probe changes nothing it measures.)
+    """
+    td = env.reset()
+    td = env.step(policy(td)).get("next")  # compiles the step and the policy (or loads them)
+    start = time.perf_counter()
+    for _ in range(probe_steps):
+        td = env.step(policy(td)).get("next")
+    per_step = (time.perf_counter() - start) / probe_steps
+    batches = len(protocol_batches(num_simulators, trials, env.batch_size[0]))
+    return {"seconds_per_step": per_step, "batches": batches, "steps": batches * env.max_steps,
+            "seconds": per_step * batches * env.max_steps}
+
+
+def estimate_line(label: str, estimate: dict, num_simulators: int, trials: int, batch_size: int) -> str:
+    """The line a recipe prints before a protocol starts: its size and how long it will take here."""
+    seconds = estimate["seconds"]
+    took = f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
+    return (f"[evaluate] {label or 'policy'}: {num_simulators} simulators x {trials} trials in {estimate['batches']} "
+            f"batches of {batch_size} scenes x {estimate['steps'] // max(estimate['batches'], 1)} steps; "
+            f"{estimate['seconds_per_step']:.3f} s per step here: at most {took}")
+
+
+@torch.no_grad()
 def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int = 12345,
              label: str = "", progress: bool = False, protocol: str = "continual") -> EvaluationResult:
     """Run the protocol on ``env`` (any batch size) with ``policy`` (a TensorDict module).
@@ -123,7 +155,9 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
     ``protocol`` (:data:`PROTOCOLS`): ``"continual"`` runs a simulator's
     trials one after another on one scene and lets a policy's context carry
     over them (cleared when the scene takes a new simulator); ``"episode"``
-    starts every episode from a fresh context.
+    starts every episode from a fresh context. With ``progress`` it prints,
+    before it starts, how long it will take here (:func:`time_estimate`), then
+    a line after each batch.
 
     A batch stops early once every scene is done or its score is final
     (``env.metric_settled``: e.g. Balance3D once a ball has left the region).
@@ -131,6 +165,9 @@ def evaluate(env, policy, num_simulators: int = 20, trials: int = 3, seed: int =
     Returns:
         An :class:`EvaluationResult` with the per-episode metric at each episode's last step.
     """
+    if progress:  # how long it will take, before it starts
+        estimate = time_estimate(env, policy, num_simulators, trials)
+        print(estimate_line(label, estimate, num_simulators, trials, env.batch_size[0]), flush=True)
     simulators = []
     episodes = protocol_resets(env, num_simulators, trials, seed, simulators, protocol)
     contexts = context_holders(policy)

@@ -49,6 +49,8 @@ class ScoopConfig:
                    f"tuples); got {context}")
         for i, setting in enumerate(self.evaluation.transfer):
             why = self.env.override_problem(setting)
+            if not why and "env" in setting:  # the trained controller observes its own number of balls
+                why = "the trained controller's transfer settings change the simulator only (no 'env' entry)"
             if why:
                 yield f"evaluation.transfer[{i}] is not a valid distribution override: {why}"
 
@@ -83,7 +85,7 @@ class EvaluateConfig:
         for name in self.settings:
             why = self.env.override_problem(self.setting_overrides.get(name, {}))
             if why:
-                yield f"setting_overrides.{name} is not a valid distribution override: {why}"
+                yield f"setting_overrides.{name} is not a valid setting: {why}"
 
     def labelled_checkpoints(self) -> dict[str, str]:
         """``{label: path}``; a list of paths is labelled by each checkpoint's run folder."""

@@ -97,8 +97,30 @@ class EnvConfig:
         return out
 
     def override_problem(self, overrides: Mapping) -> str:
-        """'' when this env's distribution with ``overrides`` (a transfer setting) is valid, else why not."""
-        return distribution_problem({**self.distribution, **dict(overrides)})
+        """'' when this env with ``overrides`` (a transfer setting) is valid, else why not.
+
+        A setting overrides distribution keys (``resolutions``, ``solvers``,
+        ``ranges``, ...) and, under ``env``, the env's ball counts
+        (``num_bad``, ``num_good``, ``num_balls``; the Table 7 sweep).
+        """
+        distribution, env = split_setting(overrides)
+        unknown = sorted(set(env) - set(SETTING_ENV_KEYS))
+        if unknown:
+            return f"its env overrides {unknown} are not ball counts {SETTING_ENV_KEYS}"
+        for key, value in env.items():
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                return f"env.{key} must be an int >= 0; got {value!r}"
+        return distribution_problem({**self.distribution, **distribution})
+
+
+#: The env options a transfer setting may change beside the distribution (``{env: {num_bad: 6}}``).
+SETTING_ENV_KEYS = ("num_bad", "num_good", "num_balls")
+
+
+def split_setting(setting: Mapping) -> tuple[dict, dict]:
+    """A transfer setting's (distribution overrides, env overrides): its ``env`` entry apart from the rest."""
+    setting = dict(setting or {})
+    return setting, dict(setting.pop("env", None) or {})
 
 
 @frozen
