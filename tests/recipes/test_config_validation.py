@@ -52,6 +52,8 @@ BAD = [  # (overrides of configs/scoop.yaml, the one problem reported)
     (["evaluation.ranges=everywhere"], "evaluation.ranges must be one of ('train', 'paper'); got 'everywhere'"),
     (["evaluation.transfer=[{solverz: [sph]}]"], "evaluation.transfer[0] is not a valid distribution override: "
                                                  "unknown simulator-distribution keys ['solverz']"),
+    (["evaluation.transfer=[{env: {num_bad: 6}}]"], "evaluation.transfer[0] is not a valid distribution override: the "
+                                                    "trained controller's transfer settings change the simulator only"),
     (["collector.kind=threads"], "collector.kind must be one of ('single', 'multi', 'ray'); got 'threads'"),
     (["collector=multi", "collector.num_workers=0"], "collector.num_workers must be >= 1; got 0"),
     (["buffer.capacity=0"], "buffer.capacity must be >= 1; got 0"),
@@ -140,13 +142,20 @@ def test_the_other_recipes_configs_are_checked(tmp_path):
     assert problems(["scripted=false"], "evaluate", EvaluateConfig) == [
         "nothing to evaluate: give checkpoints={label: path} and/or scripted=true"]
     assert problems(["settings=[train,res256]"], "evaluate", EvaluateConfig) == [
-        "settings names unknown settings ['res256']; defined in setting_overrides: ['res512', 'sph', 'train']"]
+        "settings names unknown settings ['res256']; defined in setting_overrides: "
+        "['bad10', 'bad4', 'bad6', 'bad8', 'res512', 'sph', 'sph_paper', 'train']"]
     assert problems([f"checkpoints=[{tmp_path / 'gone.pt'}]"], "evaluate", EvaluateConfig) == [
         f"checkpoints.{tmp_path.name} must name an existing checkpoint file; got '{tmp_path / 'gone.pt'}'"]
     listed = parse(EvaluateConfig, compose("evaluate", [f"checkpoints=[{ckpt}]"]))
     assert listed.labelled_checkpoints() == {tmp_path.name: str(ckpt)}  # a list is labelled by run folder
     assert problems(["+setting_overrides.big={resolutions: [4096]}", "settings=[big]"], "evaluate", EvaluateConfig)[0] \
-        .startswith("setting_overrides.big is not a valid distribution override: resolutions must be ints")
+        .startswith("setting_overrides.big is not a valid setting: resolutions must be ints")
+    assert problems(["+setting_overrides.odd={env: {spoon: 2}}", "settings=[odd]"], "evaluate", EvaluateConfig) == [
+        "setting_overrides.odd is not a valid setting: its env overrides ['spoon'] are not ball counts "
+        "('num_bad', 'num_good', 'num_balls')"]
+    assert problems(["+setting_overrides.odd={env: {num_bad: -1}}", "settings=[odd]"], "evaluate",
+                    EvaluateConfig) == ["setting_overrides.odd is not a valid setting: env.num_bad must be an int "
+                                        ">= 0; got -1"]
     assert parse(RenderConfig, compose("render", [f"checkpoint={ckpt}"])).resolution == 512
     assert problems([f"checkpoint={ckpt}", "resolution=8"], "render", RenderConfig)[0].startswith(
         "resolution=8, solver='mpm': resolutions must be ints in [32, 1024]")
