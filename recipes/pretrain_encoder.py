@@ -38,7 +38,8 @@ def main(hydra_cfg: DictConfig) -> None:
     path, history = pretrain_encoder(cfg.env, cfg.encoder, out, cfg.seed)
     summary = {"encoder": str(path), "num_fields": history["num_fields"], "epochs": len(history["train_loss"]),
                "train_loss": round(history["train_loss"][-1], 6), "val_loss": history.get("val_loss"),
-               "val_zero_baseline": history.get("val_zero_baseline")}
+               "val_zero_baseline": history.get("val_zero_baseline"), "val_explained": history.get("val_explained"),
+               "num_held_out": history.get("num_held_out")}
     (run_dir / "encoder.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary))
 

@@ -130,3 +130,16 @@ def test_pretrained_autoencoder_reconstructs_unseen_scenes_better_than_predictin
     assert (run["fields"].abs() > 0).float().mean() > 0.1  # water moves: not an empty field
     assert run["mse"] < 0.8 * run["zero"], f"held-out MSE {run['mse']:.4f}, predicting zero {run['zero']:.4f}"
     assert run["train_loss"][-1] < 0.8 * run["train_loss"][0]
+
+
+def test_pretraining_measures_given_held_out_fields_not_a_split_of_its_own():
+    gen = torch.Generator().manual_seed(0)
+    train, other = torch.randn(32, 2, 16, 16, generator=gen), 3.0 * torch.randn(8, 2, 16, 16, generator=gen)
+    model, hist = pretrain_autoencoder(train, VelocityAEConfig.table3((16, 16)), epochs=1, batch_size=16,
+                                       val_fields=other, generator=gen)
+    assert hist["val_zero_baseline"] == pytest.approx(float(other.pow(2).mean()))
+    with torch.no_grad():
+        assert hist["val_loss"] == pytest.approx(float((model(other) - other).pow(2).mean()), rel=1e-5)
+    assert hist["val_explained"] == pytest.approx(1 - hist["val_loss"] / hist["val_zero_baseline"])
+    with pytest.raises(ValueError, match="velocity field must have shape"):
+        pretrain_autoencoder(train, VelocityAEConfig.table3((16, 16)), epochs=1, val_fields=torch.zeros(2, 2, 8, 8))

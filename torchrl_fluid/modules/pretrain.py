@@ -18,16 +18,22 @@ from .velocity_autoencoder import VelocityAEConfig, VelocityAutoencoder
 
 def pretrain_autoencoder(fields: torch.Tensor, config: VelocityAEConfig | None = None, epochs: int = 20,
                          batch_size: int = 64, lr: float = 1e-3, val_fraction: float = 0.1,
-                         generator: torch.Generator | None = None, model: VelocityAutoencoder | None = None):
+                         generator: torch.Generator | None = None, model: VelocityAutoencoder | None = None,
+                         val_fields: torch.Tensor | None = None):
     """Fit an autoencoder to ``fields`` (N, C, *grid) by MSE reconstruction.
 
     The input scale is set to the fields' RMS value (so LeakyReLU layers see
-    O(1) inputs whatever the units). A held-out ``val_fraction`` measures
-    generalisation against the zero-field baseline (predicting u = 0).
+    O(1) inputs whatever the units). Held-out fields measure generalisation
+    against the zero-field baseline (predicting u = 0): ``val_fields`` when
+    given (fields of other simulators: the honest measure, since consecutive
+    fields of one episode are nearly alike), else a random ``val_fraction``
+    of ``fields``.
 
     Returns:
         (model, history) with history lists ``train_loss`` (per epoch) and
-        scalars ``val_loss``, ``val_zero_baseline`` (MSEs in field units).
+        scalars ``val_loss``, ``val_zero_baseline`` (MSEs in field units) and
+        ``val_explained`` (1 - their ratio: the fraction of the held-out
+        fields' mean square the reconstruction carries).
     """
     if fields.dim() < 4:
         raise ValueError(f"fields must have shape (N, C, *grid); got {tuple(fields.shape)}")
@@ -44,9 +50,13 @@ def pretrain_autoencoder(fields: torch.Tensor, config: VelocityAEConfig | None =
     else:
         model.input_scale.fill_(scale)
     model._check(fields[:1])
-    perm = torch.randperm(n, generator=generator)
-    n_val = int(round(val_fraction * n)) if n > 1 else 0
-    val, train = fields[perm[:n_val]], fields[perm[n_val:]]
+    if val_fields is not None:
+        val, train = val_fields.float(), fields
+        model._check(val[:1])
+    else:
+        perm = torch.randperm(n, generator=generator)
+        n_val = int(round(val_fraction * n)) if n > 1 else 0
+        val, train = fields[perm[:n_val]], fields[perm[n_val:]]
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     history = {"train_loss": []}
     model.train()
@@ -62,8 +72,9 @@ def pretrain_autoencoder(fields: torch.Tensor, config: VelocityAEConfig | None =
             total += float(loss.detach()) * x.shape[0]
         history["train_loss"].append(total / max(1, train.shape[0]))
     model.eval()
-    if n_val:
+    if val.shape[0]:
         with torch.no_grad():
             history["val_loss"] = float((model(val) - val).pow(2).mean())
             history["val_zero_baseline"] = float(val.pow(2).mean())
+        history["val_explained"] = 1.0 - history["val_loss"] / max(history["val_zero_baseline"], 1e-12)
     return model, history

@@ -151,17 +151,28 @@ def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Pat
 
     ``encoder_cfg``: ``num_fields``, ``epochs``, ``batch_size`` (of the field
     collection env), ``lr``, ``episode_steps``. The architecture is Table 3's
-    for the env's observation grid.
+    for the env's observation grid. The held-out fields (a tenth as many, at
+    least 8) come from other simulators than the training ones (the env
+    reseeded), so ``history["val_explained"]`` measures what the encoder
+    carries of fields it has not seen.
     """
     cfg = parse(EncoderConfig, encoder_cfg, "encoder")
     env = make_base_env(env_cfg, cfg.env_batch_size, seed)
     gen = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))
     fields = env_velocity_fields(env, cfg.num_fields, episode_steps=cfg.episode_steps)
+    env.set_seed(int(seed) + HELD_OUT_SEED_OFFSET)  # unseen simulators for the held-out fields
+    held_out = env_velocity_fields(env, max(8, cfg.num_fields // 10), episode_steps=cfg.episode_steps)
+    env.close()
     model, history = pretrain_autoencoder(fields, VelocityAEConfig.table3(env.obs_grid), epochs=cfg.epochs,
-                                          lr=cfg.lr, generator=gen)
+                                          lr=cfg.lr, generator=gen, val_fields=held_out)
     history["num_fields"] = int(fields.shape[0])
+    history["num_held_out"] = int(held_out.shape[0])
     return save_autoencoder(model, out_path), history
+
+
+#: The held-out fields' simulators are drawn with the run's seed plus this (never the training draw's).
+HELD_OUT_SEED_OFFSET = 7919
 
 
 def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path, seed: int = 0) -> Path:
@@ -179,8 +190,9 @@ def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path,
         if not path.is_file():
             log.info("pretraining a velocity encoder into %s", path)
             _, history = pretrain_encoder(env_cfg, cfg, path, seed)
-            log.info("encoder: held-out MSE %.4g (zero-field %.4g)", history.get("val_loss", float("nan")),
-                     history.get("val_zero_baseline", float("nan")))
+            log.info("encoder: held-out MSE %.4g (zero-field %.4g): explains %.2f of unseen simulators' fields",
+                     history.get("val_loss", float("nan")), history.get("val_zero_baseline", float("nan")),
+                     history.get("val_explained", float("nan")))
     grid = tuple(env.obs_grid or (128, 128))
     model_grid = tuple(load_autoencoder(path).config.grid)
     if model_grid != grid:
