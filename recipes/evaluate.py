@@ -25,23 +25,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_fluid.evaluation import comparison_table, evaluate, record_episode
 from torchrl_fluid.sim import init_taichi
-from torchrl_fluid.training import load_checkpoint, load_trained, make_base_env, make_scripted_policy
+from torchrl_fluid.training import (load_checkpoint, load_trained, make_base_env, make_scripted_policy,
+                                    refuse_other_ball_counts)
 from torchrl_fluid.training.config import EvaluateConfig, as_plain, parse
 from torchrl_fluid.training.config.sections import split_setting
 from torchrl_fluid.training.results import printable, write_results
-
-
-def refuse_other_ball_counts(checkpoints: dict, settings: dict) -> None:
-    """A trained controller observes the number of balls it was trained with: a setting that changes it
-    (the Table 7 sweep's num_bad) is for the scripted controller only. ValueError before anything runs."""
-    for label, path in checkpoints.items():
-        trained = load_checkpoint(path)["config"]["env"]
-        for name, (_, env_over) in settings.items():
-            changed = {k: v for k, v in env_over.items() if trained.get(k) != v}
-            if changed:
-                raise ValueError(f"setting {name!r} changes {changed} but {label!r} was trained with "
-                                 f"{ {k: trained.get(k) for k in changed} }: a trained controller observes its own "
-                                 "number of balls; evaluate it on its own settings, the sweep with scripted=true")
 
 
 @hydra.main(version_base="1.3", config_path="../configs", config_name="evaluate")

@@ -18,10 +18,12 @@ from torchrl_fluid.sim import init_taichi
 #: The test files that take longest (tens of seconds to minutes each), longest first.
 LONGEST_FIRST = (
     "tests/recipes/test_recipes.py",
-    "tests/training/test_ray_collector.py",  # mostly waiting on Ray workers: the other worker runs meanwhile
     "tests/sim/test_physics.py",
     "tests/envs/test_scoop_envs.py",
     "tests/sim/test_sph_physics.py",
+    # mostly waiting on Ray workers; after the files above, whose simulators its workers then load from
+    # Taichi's cache instead of compiling them
+    "tests/training/test_ray_collector.py",
     "tests/transforms/test_residual_action.py",
     "tests/metarl/test_learning.py",
     "tests/sim/test_scoop_and_ranges.py",

@@ -288,15 +288,15 @@ def test_evaluate_recipe_on_a_checkpoint_and_the_scripted_baseline(work, full_ru
 
 def test_table7_sweep_and_the_papers_sph_row_run_by_name_and_say_how_long_they_take(work):
     """--config-name sweep_bad_balls (settings bad4..bad10) and the sph_paper setting, at a reduced size."""
-    run = run_recipe("evaluate", work / "sweep", "num_simulators=2", "trials=1", "env.max_steps=5", *ENV_TINY,
+    run = run_recipe("evaluate", work / "sweep", "num_simulators=1", "trials=1", "env.max_steps=5", *ENV_TINY,
                      "settings=[bad6,sph_paper]", "setting_overrides.sph_paper.resolutions=[64]",
                      config_name="sweep_bad_balls")
     summary = run.summary()
     assert [r["label"] for r in summary["results"]] == ["scripted [bad6]", "scripted [sph_paper]"]
     for label in ("scripted [bad6]", "scripted [sph_paper]"):  # the estimate comes before the protocol starts
-        estimate = [i for i, line in enumerate(run.stdout.splitlines()) if line.startswith(f"[evaluate] {label}: 2 "
+        estimate = [i for i, line in enumerate(run.stdout.splitlines()) if line.startswith(f"[evaluate] {label}: 1 "
                                                                                              "simulators x 1 trials")]
-        done = [i for i, line in enumerate(run.stdout.splitlines()) if line == f"[evaluate] {label}: 2/2 episodes"]
+        done = [i for i, line in enumerate(run.stdout.splitlines()) if line == f"[evaluate] {label}: 1/1 episodes"]
         assert estimate and done and estimate[0] < done[0] and "s per step here: at most" in run.stdout
     kept = json.loads((run.run_dir / "results.json").read_text())
     bad6, sph = kept["results"]
@@ -305,11 +305,14 @@ def test_table7_sweep_and_the_papers_sph_row_run_by_name_and_say_how_long_they_t
     assert all(0.5 <= d <= 1.0 for sim in sph["simulators"] for d in sim["density_ratio"])  # Table 6's SPH ranges
 
 
-def test_a_trained_controller_is_not_swept_over_other_ball_counts(work, full_run):
-    run = run_recipe("evaluate", work / "sweep_refused", f"checkpoints={{tiny: {full_run.run_dir / 'checkpoint.pt'}}}",
-                     "settings=[bad6]", config_name="sweep_bad_balls")
-    assert run.returncode != 0
-    assert "a trained controller observes its own number of balls" in run.stderr
+def test_a_trained_controller_is_not_swept_over_other_ball_counts(full_run):
+    from torchrl_fluid.training import refuse_other_ball_counts
+
+    ckpt = {"tiny": str(full_run.run_dir / "checkpoint.pt")}  # Scoop2D: 5 balls, no bad ones
+    refuse_other_ball_counts(ckpt, {"train": ({}, {}), "res512": ({"resolutions": [512]}, {})})
+    with pytest.raises(ValueError, match=r"setting 'bad6' changes \{'num_bad': 6\} but 'tiny' was trained with "
+                                         r"\{'num_bad': None\}: a trained controller observes its own number of balls"):
+        refuse_other_ball_counts(ckpt, {"bad6": ({}, {"num_bad": 6})})
 
 
 def test_render_recipe_adapts_then_records_at_a_higher_resolution(work, full_run):

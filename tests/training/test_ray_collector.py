@@ -18,6 +18,7 @@ from tensordict.nn import TensorDictModule
 
 from tests.recipes.test_recipes import ENV_TINY, TINY, run_recipe, scalars
 from torchrl_fluid.envs.toy import MultiGoalEnv
+from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
 from torchrl_fluid.training import make_collector, remote_weights_in_sync, whole_episodes
 
 RAY = str(Path(sys.executable).with_name("ray"))
@@ -91,10 +92,12 @@ def test_ray_workers_deliver_whole_episodes_and_take_new_weights_only_when_told(
 
 
 def test_scoop_recipe_trains_with_two_ray_workers(ray_head, tmp_path):
-    """Two iterations of two workers x 4 scenes x 10 steps; the encoder travels to the workers in the env factory."""
+    """Two iterations of two workers x 4 scenes x 10 steps; the encoder travels to the workers in the env factory
+    (an untrained one: what is tested is the collection, not the encoding)."""
+    encoder = save_autoencoder(VelocityAutoencoder(VelocityAEConfig.table3((16, 16))), tmp_path / "encoder.pt")
     run = run_recipe("scoop", tmp_path / "ray", *TINY, *ENV_TINY, "collector=ray", f"collector.address={ray_head}",
                      "collector.num_workers=2", "train.total_frames=160", "logger=csv", "video.enabled=false",
-                     "evaluation.scripted=false", "train.eval_every=0", "encoder.num_fields=16")
+                     "evaluation.scripted=false", "train.eval_every=0", f"encoder.path={encoder}")
     summary = run.summary()
     assert summary["iterations"] == 2 and summary["frames"] == 160
     assert [v for _, v in scalars(run.run_dir, "collector/workers")] == [2, 2]

@@ -103,9 +103,10 @@ class FluidGymEnv(gym.Env):
 
     def _info(self, td) -> dict:
         info = info_entries(self.env, td, self._keys)
-        info["sim_params"] = {k: v[0] for k, v in info["sim_params"].items()}
-        info["step_count"], info["diverged"] = int(info["step_count"][0]), bool(info["diverged"][0])
-        return {k: v if k in ("sim_params", "step_count", "diverged") else v[0] for k, v in info.items()}
+        one = {k: v[0] for k, v in info.items() if k != "sim_params"}  # the one scene's entries
+        one["sim_params"] = {k: v[0] for k, v in info["sim_params"].items()}
+        one["step_count"], one["diverged"] = int(one["step_count"]), bool(one["diverged"])
+        return one
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -385,6 +385,26 @@ def make_scripted_policy(env):
     return ScriptedScoopPolicy.from_env(base)
 
 
+def refuse_other_ball_counts(checkpoints: Mapping[str, str], settings: Mapping[str, tuple]) -> None:
+    """ValueError if a setting changes the number of balls a checkpoint's controller was trained with.
+
+    ``settings``: ``{name: (distribution overrides, env overrides)}``. A
+    trained controller observes its own number of balls, so a setting that
+    changes it (the Table 7 sweep's ``num_bad``) is for the scripted
+    controller only; refused before anything runs.
+    """
+    from .checkpoint import load_checkpoint
+
+    for label, path in checkpoints.items():
+        trained = load_checkpoint(path)["config"]["env"]
+        for name, (_, env_over) in settings.items():
+            changed = {k: v for k, v in env_over.items() if trained.get(k) != v}
+            if changed:
+                raise ValueError(f"setting {name!r} changes {changed} but {label!r} was trained with "
+                                 f"{ {k: trained.get(k) for k in changed} }: a trained controller observes its own "
+                                 "number of balls; evaluate it on its own settings, the sweep with scripted=true")
+
+
 def load_trained(checkpoint, batch_size: int, distribution: Mapping | None = None, seed: int | None = 0,
                  env_overrides: Mapping | None = None):
     """Rebuild a trained run from its checkpoint: ``(env, agent, config)``.
