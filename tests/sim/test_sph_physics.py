@@ -138,7 +138,7 @@ def test_scripted_scoop_lifts_a_floating_ball_out_of_the_water(sim40, archimedes
     p.ball_position = torch.tensor([[[0.62, float(y)]]] * 3)
     sim.reset(p)
     ctrl = ScriptedScoop(3, water_level=y1, floor=y0, accel_bounds=cfg.spoon_acceleration_bounds)
-    for _ in range(200):
+    for _ in range(170):  # long enough to lift the ball and hold it still (the checks below)
         sim.step(ctrl.from_state(sim.state(grid=False)))
     st = sim.state(grid=False)
     assert (st.balls[:, 0, 1] - r > y1 + 0.02).all(), "ball not above the water"
