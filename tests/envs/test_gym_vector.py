@@ -3,6 +3,8 @@
 Each test closes its vector env, so the next one of the same configuration takes its compiled
 simulator (one compile for the file).
 """
+from contextlib import closing
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -27,9 +29,8 @@ def actions(envs, seed):
 
 
 def test_make_vec_builds_one_batched_env_with_the_single_envs_spaces():
-    single = gym.make(ID, **SMALL)  # builds the simulator's fields only; nothing is compiled before a step
-    envs = make(render_mode="rgb_array")
-    try:
+    # the single-scene env builds the simulator's fields only; nothing is compiled before a step
+    with closing(gym.make(ID, **SMALL)) as single, closing(make(render_mode="rgb_array")) as envs:
         assert isinstance(envs, FluidVectorEnv) and isinstance(envs, VectorEnv)
         assert envs.env.batch_size[0] == 2 and envs.num_envs == 2  # one TorchRL env holding both scenes
         assert envs.single_observation_space == single.observation_space
@@ -51,9 +52,6 @@ def test_make_vec_builds_one_batched_env_with_the_single_envs_spaces():
             envs.reset(options={"reset_mask": np.array([1, 0])})
         with pytest.raises(ValueError, match="unknown reset option"):
             envs.reset(options={"speed": 2})
-    finally:
-        envs.close()
-        single.close()
     # every benchmark id has the batched vector entry point
     assert all(gym.spec(i).vector_entry_point.endswith("FluidVectorEnv") for i in torchrl_fluid.GYM_IDS.values())
     with pytest.raises(ValueError, match="autoreset_mode must be one of"):
@@ -83,8 +81,7 @@ def test_seeding_reproduces_the_batch_across_env_instances():
 
 
 def test_next_step_autoreset_starts_finished_scenes_anew_on_the_next_step():
-    envs = make()
-    try:
+    with closing(make()) as envs:
         envs.reset(seed=1)
         for t in range(3):
             obs, reward, terminated, truncated, info = envs.step(actions(envs, t))
@@ -96,13 +93,10 @@ def test_next_step_autoreset_starts_finished_scenes_anew_on_the_next_step():
         assert envs.observation_space.contains(obs)
         obs, reward, terminated, truncated, info = envs.step(actions(envs, 4))
         assert (info["step_count"] == 1).all() and not truncated.any()
-    finally:
-        envs.close()
 
 
 def test_same_step_autoreset_returns_the_final_observation_in_info():
-    envs = make(autoreset_mode="same_step")
-    try:
+    with closing(make(autoreset_mode="same_step")) as envs:
         envs.reset(seed=2)
         for t in range(2):
             obs, *_ = envs.step(actions(envs, t))
@@ -115,13 +109,10 @@ def test_same_step_autoreset_returns_the_final_observation_in_info():
         assert not np.array_equal(final["spoon"], last["spoon"][0])
         obs, reward, terminated, truncated, info = envs.step(actions(envs, 3))
         assert (info["step_count"] == 1).all() and "final_obs" not in info
-    finally:
-        envs.close()
 
 
 def test_partial_reset_redraws_the_marked_scenes_and_leaves_the_others():
-    envs = make(autoreset_mode="disabled")
-    try:
+    with closing(make(autoreset_mode="disabled")) as envs:
         envs.reset(seed=3)
         for t in range(3):
             obs, *_, info = envs.step(actions(envs, t))
@@ -141,5 +132,3 @@ def test_partial_reset_redraws_the_marked_scenes_and_leaves_the_others():
         assert info["_step_count"].tolist() == [True, False] and info["step_count"][0] == 0
         for key in new:
             np.testing.assert_array_equal(new[key][1], before[key][1])
-    finally:
-        envs.close()
