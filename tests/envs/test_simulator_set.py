@@ -37,7 +37,8 @@ def test_without_a_set_every_episode_draws_anew_and_the_protocols_simulators_win
     env.use_simulator_set(None)
     assert env.simulator_set is None and len(torch.unique(gravities(env, 3))) == 12
     env.use_simulator_set(2, seed=1)
-    given, variant = env.distribution.sample(4, env.num_balls, env.num_balls, generator=torch.Generator().manual_seed(5))
+    gen = torch.Generator().manual_seed(5)
+    given, variant = env.distribution.sample(4, env.num_balls, env.num_balls, generator=gen)
     env.set_next_simulators(given, variant)  # the evaluation protocol's unseen simulators
     assert torch.allclose(env.reset()["sim_params", "gravity"].reshape(-1), given.gravity)
     with pytest.raises(ValueError, match="size must be an int >= 1 or None; got 0"):

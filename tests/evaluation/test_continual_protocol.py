@@ -94,7 +94,8 @@ def test_results_of_different_protocols_are_not_paired():
     one = EvaluationResult("m", torch.ones(3, 1), [{}] * 3, label="c", protocol="episode")  # one trial: same order
     assert paired_difference(EvaluationResult("m", torch.ones(3, 1), [{}] * 3, label="d"), one)["mean_difference"] == 0
     # a result written before the protocol was named is an episode-protocol one
-    assert EvaluationResult.from_summary({k: v for k, v in b.summary().items() if k != "protocol"}).protocol == "episode"
+    unnamed = {k: v for k, v in b.summary().items() if k != "protocol"}
+    assert EvaluationResult.from_summary(unnamed).protocol == "episode"
 
 
 def test_both_protocols_draw_the_same_simulators(setup):

@@ -34,7 +34,7 @@ from .gym import info_entries, numpy_observation, policy_spaces
 
 
 def _vector_info(info: dict, mask: np.ndarray) -> dict:
-    """gymnasium's vector info of per-scene arrays: each entry zero where ``mask`` is False, beside its ``_key`` mask."""
+    """gymnasium's vector info of per-scene arrays: zero where ``mask`` is False, each beside its ``_key`` mask."""
     out = {}
     for key, value in info.items():
         if isinstance(value, dict):

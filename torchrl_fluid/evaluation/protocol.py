@@ -123,6 +123,7 @@ def time_estimate(env, policy, num_simulators: int, trials: int, probe_steps: in
     (The protocol then reseeds the env and clears the policy's context, so the
     probe changes nothing it measures.)
     """
+    probe_steps = max(1, min(int(probe_steps), env.max_steps - 1))
     td = env.reset()
     td = env.step(policy(td)).get("next")  # compiles the step and the policy (or loads them)
     start = time.perf_counter()
@@ -137,7 +138,10 @@ def time_estimate(env, policy, num_simulators: int, trials: int, probe_steps: in
 def estimate_line(label: str, estimate: dict, num_simulators: int, trials: int, batch_size: int) -> str:
     """The line a recipe prints before a protocol starts: its size and how long it will take here."""
     seconds = estimate["seconds"]
-    took = f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
+    if seconds < 120:
+        took = f"{seconds:.0f} s"
+    else:
+        took = f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
     return (f"[evaluate] {label or 'policy'}: {num_simulators} simulators x {trials} trials in {estimate['batches']} "
             f"batches of {batch_size} scenes x {estimate['steps'] // max(estimate['batches'], 1)} steps; "
             f"{estimate['seconds_per_step']:.3f} s per step here: at most {took}")

@@ -72,6 +72,6 @@ def results_markdown(rows: list[dict]) -> str:
         frames = f"{r['frames']:,}" if r.get("frames") is not None else "-"
         hours = f"{r['train_hours']:.2f}" if r.get("train_hours") is not None else "-"
         lines.append(f"| {r['label']} | {r['metric']} | {r['mean']:.3f} | {r['std_over_simulators']:.3f} | "
-                     f"{r.get('stderr', float('nan')):.3f} | {r['num_simulators']} x {r['trials']} | {frames} | {hours} "
-                     f"| {r.get('protocol', 'episode')} |")
+                     f"{r.get('stderr', float('nan')):.3f} | {r['num_simulators']} x {r['trials']} | {frames} "
+                     f"| {hours} | {r.get('protocol', 'episode')} |")
     return "\n".join(lines)

@@ -20,6 +20,7 @@ from .velocity_fields import env_velocity_fields, simulator_velocity_fields
 __all__ = ["DEFAULT_OBS_KEYS", "MetaSACAgent", "MetaSACConfig", "MetaSACUpdater", "RunLogger", "comparison_rows",
            "env_factory", "env_velocity_fields", "evaluation_env_config", "load_checkpoint", "load_results",
            "load_trained", "make_agent", "make_base_env", "make_behaviour_policy", "make_buffer", "make_collector",
-           "make_meta_sac", "make_optimizer", "make_ray_collector", "refuse_other_ball_counts", "remote_weights_in_sync", "make_scripted_policy", "make_training_env", "make_updater",
-           "plot_curves", "plot_runs", "pretrain_encoder", "read_scalars", "resolve_encoder", "rng_state",
+           "make_meta_sac", "make_optimizer", "make_ray_collector", "make_scripted_policy", "make_training_env",
+           "make_updater", "refuse_other_ball_counts", "remote_weights_in_sync", "plot_curves", "plot_runs",
+           "pretrain_encoder", "read_scalars", "resolve_encoder", "rng_state",
            "save_checkpoint", "set_rng_state", "simulator_velocity_fields", "whole_episodes"]

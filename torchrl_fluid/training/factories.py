@@ -68,8 +68,9 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
     return env_cfg
 
 
-def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None, encoder_path: str | Path | VelocityAutoencoder,
-                      task_representation: bool = True, simulator_set: int | None = None,
+def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
+                      encoder_path: str | Path | VelocityAutoencoder, task_representation: bool = True,
+                      simulator_set: int | None = None,
                       **overrides) -> TransformedEnv:
     """The env an agent trains and is evaluated on: benchmark env, velocity encoding, task reordering,
     init tracking (the benchmark env alone is :func:`make_base_env`, by name :func:`torchrl_fluid.make_env`).
@@ -293,7 +294,8 @@ def make_ray_collector(cfg: CollectorConfig, env_fn, policy, *, auto_register_po
     if cfg.address is None:  # a Ray started here: enough CPUs for every worker, no dashboard
         ray_init |= {"num_cpus": max(os.cpu_count() or 1, workers * cfg.cpus_per_worker), "include_dashboard": False}
     ray_init |= dict(extra.pop("ray_init_config", None) or {})
-    remote = {"num_cpus": cfg.cpus_per_worker, "num_gpus": cfg.gpus_per_worker} | dict(extra.pop("remote_configs", None) or {})
+    remote = ({"num_cpus": cfg.cpus_per_worker, "num_gpus": cfg.gpus_per_worker}
+              | dict(extra.pop("remote_configs", None) or {}))
     collector_kwargs = ({"auto_register_policy_transforms": auto_register_policy_transforms}
                         | dict(extra.pop("collector_kwargs", None) or {}))
     collector = RayCollector([env_fn] * workers, policy, num_collectors=workers, sync=True, ray_init_config=ray_init,
