@@ -1,0 +1,148 @@
+"""Training-loop throughput at the CPU default of ``recipes/scoop.py``, split by where the time goes.
+
+Builds the recipe's own pieces from ``configs/scoop.yaml`` (hydra overrides on the command line): the
+training env (Scoop2D, velocity encoding, task reordering, the residual over the scripted controller),
+the Table 5 agent, its updater and the replay buffer. In one run on this machine it measures:
+
+* per control step of the B scenes, alternating so that load drift hits all alike (medians):
+  ``simulator`` (``pool.step`` alone), ``env_layer`` (the benchmark env's step minus the simulator),
+  ``transforms`` (the training env's step minus the benchmark env's: velocity encoding, task reorder,
+  init tracking and the residual), of which ``scripted`` (the scripted base controller alone) and
+  ``velocity_encoding`` (the encoder on the step's field alone), and ``policy`` (actor and context
+  encoder);
+* one iteration of TorchRL's collector (one whole episode per scene), and ``updates`` SAC updates on
+  the filled buffer at the config's batch (``train.num_trajectories`` x ``train.steps_per_trajectory``).
+
+The velocity encoder is an untrained one of Table 3's shape: its cost does not depend on its weights.
+``env_layer`` and ``transforms`` are differences of medians of separately timed steps, so a few tenths
+of a millisecond of noise remain in them; ``scripted`` and ``velocity_encoding`` are timed alone.
+The last line is one JSON object: ``train_frames_per_s`` (frames per second of a whole iteration:
+collection plus ``train.updates_per_iteration`` updates), ``collect_fraction_of_env`` (the collector's
+frames/s over the benchmark env's steps/s alone), ``update_ms`` and ``split_ms``.
+
+    python benchmarks/train2d.py [--steps 20] [--updates 40] [hydra overrides, e.g. train.env_batch_size=4]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def timed(fn):
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20, help="control steps per part in the split")
+    parser.add_argument("--updates", type=int, default=40, help="SAC updates timed")
+    parser.add_argument("overrides", nargs="*", help="hydra overrides of configs/scoop.yaml")
+    args = parser.parse_args()
+
+    from hydra import compose, initialize_config_dir
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
+    from torchrl_fluid.sim import init_taichi
+    from torchrl_fluid.training import make_agent, make_buffer, make_collector, make_training_env, make_updater
+    from torchrl_fluid.training.config import ScoopConfig, parse
+    from torchrl_fluid.transforms import ResidualAction, VelocityEncoding
+
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        cfg = parse(ScoopConfig, compose("scoop", overrides=args.overrides))
+    init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
+    torch.manual_seed(0)
+    B, task_repr = cfg.train.env_batch_size, cfg.algo.task_representation
+    with tempfile.TemporaryDirectory() as tmp:
+        grid = tuple(cfg.env.obs_grid)
+        encoder = save_autoencoder(VelocityAutoencoder(VelocityAEConfig.table3(grid)), Path(tmp) / "encoder.pt")
+        env = make_training_env(cfg.env, B, cfg.seed, encoder, task_repr)
+    base = env.base_env
+    agent = make_agent(cfg.algo, env)
+    updater = make_updater(agent)
+    buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
+    policy = agent.policy()
+    transforms = list(env.transform)
+    residual = next(t for t in transforms if isinstance(t, ResidualAction))
+    encoding = next(t for t in transforms if isinstance(t, VelocityEncoding))
+
+    # ---- the split, per control step of the B scenes
+    parts = {k: [] for k in ("simulator", "benchmark_env", "training_env", "scripted", "velocity_encoding", "policy")}
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        td = env.reset()
+        for _ in range(2):  # compile (or load) every kernel first
+            td = env.step(policy(td)).get("next")
+        base_td = base.reset()
+        command = torch.zeros(B, 3)
+        for _ in range(args.steps):
+            acted, t = timed(lambda: policy(td))
+            parts["policy"].append(t)
+            out, t = timed(lambda: env.step(acted))
+            parts["training_env"].append(t)
+            td = out.get("next")
+            _, t = timed(lambda: base.pool.step(command))
+            parts["simulator"].append(t)
+            base_td.set("action", torch.zeros(B, 3))
+            out, t = timed(lambda: base.step(base_td))
+            parts["benchmark_env"].append(t)
+            base_td = out.get("next")
+            _, t = timed(lambda: residual.base(base_td.clone()))
+            parts["scripted"].append(t)
+            field = base_td.get("velocity")
+            _, t = timed(lambda: encoding._encode(field))
+            parts["velocity_encoding"].append(t)
+    med = {k: statistics.median(v) for k, v in parts.items()}
+    split_ms = {
+        "simulator": med["simulator"], "env_layer": med["benchmark_env"] - med["simulator"],
+        "transforms": med["training_env"] - med["benchmark_env"], "scripted": med["scripted"],
+        "velocity_encoding": med["velocity_encoding"], "policy": med["policy"],
+    }
+    split_ms = {k: round(1e3 * v, 2) for k, v in split_ms.items()}
+    env_steps_per_s = B / med["benchmark_env"]
+
+    # ---- one collector iteration, then the updates on the filled buffer
+    frames_per_batch = B * env.max_steps
+    collector = make_collector(cfg.collector, None, policy, frames_per_batch, 2 * frames_per_batch, env=env)
+    start = time.perf_counter()
+    batch = next(iter(collector))
+    collect_s = time.perf_counter() - start
+    collector.shutdown()
+    buffer.extend(batch.reshape(-1, batch.shape[-1]))
+    M, L = cfg.train.num_trajectories, cfg.train.steps_per_trajectory
+    for _ in range(3):  # first calls allocate
+        updater.update(buffer.sample(M, L))
+    times = []
+    for _ in range(args.updates):
+        _, t = timed(lambda: updater.update(buffer.sample(M, L)))
+        times.append(t)
+    update_s = statistics.median(times)
+    collect_per_s = frames_per_batch / collect_s
+    iteration_s = collect_s + cfg.train.updates_per_iteration * update_s
+
+    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__}; {cfg.env.name} at "
+          f"{list(cfg.env.distribution['resolutions'])}, B={B}, observation {list(grid)}")
+    print("per control step of the B scenes (ms): " + ", ".join(f"{k} {v}" for k, v in split_ms.items()))
+    print(f"benchmark env alone: {env_steps_per_s:.1f} steps/s; collector: {frames_per_batch} frames in "
+          f"{collect_s:.1f} s = {collect_per_s:.1f} frames/s ({collect_per_s / env_steps_per_s:.2f} of the env alone)")
+    print(f"update on {M} x {L} tuples: {1e3 * update_s:.1f} ms (median of {args.updates}); an iteration "
+          f"({cfg.train.updates_per_iteration} updates): {iteration_s:.1f} s = {frames_per_batch / iteration_s:.1f} "
+          "frames/s")
+    print(json.dumps({"train_frames_per_s": round(frames_per_batch / iteration_s, 2),
+                      "collect_frames_per_s": round(collect_per_s, 2), "env_steps_per_s": round(env_steps_per_s, 2),
+                      "collect_fraction_of_env": round(collect_per_s / env_steps_per_s, 3),
+                      "update_ms": round(1e3 * update_s, 2), "split_ms": split_ms}))
+
+
+if __name__ == "__main__":
+    main()
