@@ -4,5 +4,5 @@ kind: ray
 num_workers: 2
 address: null              # the cluster to join ("auto" on a cluster node, "<head-ip>:6379"); null starts Ray here
 cpus_per_worker: 1         # Ray CPUs per worker; the worker's Taichi runtime runs this many threads
-gpus_per_worker: 0         # Ray GPUs per worker (with env.taichi_arch... see docs/training.md)
+gpus_per_worker: 0         # Ray GPUs per worker; a worker with one runs Taichi on taichi.arch (cuda)
 ray_options: null          # more RayCollector kwargs: collector.ray_options={ray_init_config: {runtime_env: ...}}

@@ -116,7 +116,7 @@ class FluidVectorEnv(VectorEnv):
             self.env.set_seed(int(seed))
         elif not self._started:
             self.env.set_seed(int(self.np_random.integers(2**31 - 1)))
-        td = self._reset_td(mask, options.pop("task", None))
+        td = self._reset_td(mask, self._td, options.pop("task", None))
         if options:
             raise ValueError(f"unknown reset option(s) {sorted(options)}; valid: 'reset_mask', 'task'")
         out = self._td = self.env.reset(td)
@@ -136,10 +136,10 @@ class FluidVectorEnv(VectorEnv):
             raise ValueError("the first reset resets every scene; call reset() without a reset_mask first")
         return mask
 
-    def _reset_td(self, mask: np.ndarray, task=None) -> TensorDict:
-        """The reset tensordict: the last output (TorchRL keeps it for the scenes not reset), the mask, the task."""
+    def _reset_td(self, mask: np.ndarray, last, task=None) -> TensorDict:
+        """The reset tensordict: the ``last`` output (TorchRL keeps it for the scenes not reset), the mask, the task."""
         B = self.num_envs
-        td = TensorDict({}, batch_size=[B]) if mask.all() else self._td.clone()
+        td = TensorDict({}, batch_size=[B]) if mask.all() else last.clone()
         td.set("_reset", torch.from_numpy(mask.copy()).reshape(B, 1))
         if task is not None:
             task = torch.as_tensor(np.asarray(task), dtype=torch.float32)
@@ -166,7 +166,7 @@ class FluidVectorEnv(VectorEnv):
         infos = {}
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._ended.any():
             # the scenes that ended at the last step start anew: their reset observation, reward 0
-            out = self._merge_reset(out, self._ended)
+            out = self.env.reset(self._reset_td(self._ended, out))
             reward[self._ended], terminated[self._ended], truncated[self._ended] = 0.0, False, False
         obs = numpy_observation(out, self._keys, self._binary)
         ended = terminated | truncated
@@ -176,17 +176,12 @@ class FluidVectorEnv(VectorEnv):
                 final_obs[b] = {k: v[b] for k, v in obs.items()}
             infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
             infos["final_info"], infos["_final_info"] = _vector_info(self._info(out), ended), ended.copy()
-            out = self._merge_reset(out, ended)
+            out = self.env.reset(self._reset_td(ended, out))
             obs = numpy_observation(out, self._keys, self._binary)
         self._td = out
         self._ended = ended if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(B, dtype=bool)
         infos.update(_vector_info(self._info(out), np.ones(B, dtype=bool)))
         return obs, reward, terminated, truncated, infos
-
-    def _merge_reset(self, out, mask: np.ndarray):
-        """``out`` with the scenes of ``mask`` reset: their fresh observation and info, the others' as stepped."""
-        self._td = out
-        return self.env.reset(self._reset_td(mask))
 
     def _info(self, td) -> dict:
         return info_entries(self.env, td, self._keys)
