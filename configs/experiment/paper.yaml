@@ -34,6 +34,9 @@ encoder:
   epochs: 20                 # not given
   env_batch_size: 16         # not given (scenes recorded together)
   episode_steps: 150         # not given (Table 9's trajectory length)
+  negative_slope: 0.2        # not given: Table 3 names LeakyReLU without its slope
+  lr_milestones: [0.7, 0.9]  # not given (the learning rate and its schedule)
+  mirror: false              # the paper does not mirror fields
 train:
   env_batch_size: 15         # Table 9: number of trajectories per iteration (one per scene)
   total_frames: 4500000      # not given: 2,000 iterations of 15 x 150 ("millions of time steps", section 5)

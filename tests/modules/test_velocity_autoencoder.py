@@ -1,5 +1,6 @@
 """The velocity autoencoder: Tables 3 and 4, save/load, and reconstruction of simulator fields."""
 import os
+from dataclasses import replace
 
 import pytest
 import torch
@@ -94,7 +95,10 @@ def held_out_reconstruction(seed: int) -> dict:
     scenes, the network fits them (half the zero-field error) but on some seeds not the
     unseen ones (0.95 of it), while 64 scenes make the held-out error close to the training
     error. The fit runs 8 epochs at Adam lr 1e-3, then 3 at 1e-4 that settle the loss (at 1e-3
-    alone the held-out error jumps by up to 0.3 from one epoch to the next).
+    alone the held-out error jumps by up to 0.3 from one epoch to the next). The LeakyReLU slope is
+    PyTorch's 0.01, not the default 0.2: on this little data (384 fields, 264 steps) 0.2 gave held-out
+    ratios 0.46, 1.09 and 0.68 at seeds 0, 1, 2 (a collapse to predicting zero at seed 1), where it
+    is the better choice at the CPU default's 16,000 fields (docs/training.md).
 
     Returns:
         ``mse`` (held-out), ``zero`` (held-out MSE of predicting zero velocity), ``fields`` (the
@@ -106,7 +110,7 @@ def held_out_reconstruction(seed: int) -> dict:
     train = simulator_velocity_fields(num_fields=384, generator=torch.Generator().manual_seed(seed), **kw)
     held = simulator_velocity_fields(num_fields=96, generator=torch.Generator().manual_seed(1000 + seed), **kw)
     order = torch.Generator().manual_seed(seed)
-    cfg = VelocityAEConfig.table3((16, 16))
+    cfg = replace(VelocityAEConfig.table3((16, 16)), negative_slope=0.01)
     model, hist = pretrain_autoencoder(train, cfg, epochs=8, batch_size=16, lr=1e-3, val_fraction=0.0,
                                        generator=order)
     model, tail = pretrain_autoencoder(train, model=model, epochs=3, batch_size=16, lr=1e-4, val_fraction=0.0,
@@ -143,3 +147,32 @@ def test_pretraining_measures_given_held_out_fields_not_a_split_of_its_own():
     assert hist["val_explained"] == pytest.approx(1 - hist["val_loss"] / hist["val_zero_baseline"])
     with pytest.raises(ValueError, match="velocity field must have shape"):
         pretrain_autoencoder(train, VelocityAEConfig.table3((16, 16)), epochs=1, val_fields=torch.zeros(2, 2, 8, 8))
+
+
+def test_mirrored_fields_are_the_tanks_mirror_image():
+    """A mirrored field reverses the columns, negates u_x and keeps u_y; half a batch is mirrored."""
+    from torchrl_fluid.modules.pretrain import _mirror_half
+
+    x = torch.zeros(400, 2, 4, 4)
+    x[:, 0, :, 0] = 1.0  # water at the left wall moving right
+    x[:, 1, :, 0] = 2.0  # ... and up
+    out = _mirror_half(x, torch.Generator().manual_seed(0))
+    mirrored = out[:, 0, 0, 3] != 0
+    assert 0.4 < mirrored.float().mean() < 0.6
+    assert (out[mirrored, 0, :, 3] == -1.0).all() and (out[mirrored, 1, :, 3] == 2.0).all()
+    assert (out[mirrored, :, :, :3] == 0).all()
+    assert torch.equal(out[~mirrored], x[~mirrored])
+    with pytest.raises(ValueError, match="mirror=True needs 2D fields"):
+        pretrain_autoencoder(torch.zeros(4, 3, 8, 8, 8), epochs=1, mirror=True)
+
+
+def test_learning_rate_drops_tenfold_at_each_milestone():
+    """20 steps (10 epochs of 2 batches), milestones 0.5 and 0.8: the rate drops after steps 10 and 16."""
+    fields = torch.randn(32, 2, 16, 16, generator=torch.Generator().manual_seed(0))
+    _, hist = pretrain_autoencoder(fields, VelocityAEConfig.table3((16, 16)), epochs=10, batch_size=16, lr=1e-3,
+                                   val_fraction=0.0, lr_milestones=(0.5, 0.8), mirror=True)
+    assert hist["lr"] == pytest.approx([1e-3] * 4 + [1e-4] * 3 + [1e-5] * 3)  # the rate after each epoch
+    with pytest.raises(ValueError, match="lr_milestones must be increasing fractions"):
+        pretrain_autoencoder(fields, epochs=1, lr_milestones=(0.8, 0.5))
+    with pytest.raises(ValueError, match="negative_slope must lie in"):
+        VelocityAEConfig(grid=(16, 16), kernels=((2, 2),), strides=((2, 2),), filters=(8,), negative_slope=-0.1)

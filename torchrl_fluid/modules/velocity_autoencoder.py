@@ -51,7 +51,12 @@ class VelocityAEConfig:
         in_channels: velocity components (2 in 2D, 3 in 3D).
         kernels, strides: one tuple per layer, one entry per spatial dim.
         filters: output channels per layer.
-        negative_slope: of the LeakyReLU.
+        negative_slope: of the LeakyReLU. Tables 3 and 4 name LeakyReLU without a
+            slope; 0.2 (a common choice for autoencoders) keeps a signed field's
+            negative half, where PyTorch's 0.01 all but drops it: on held-out
+            fields of unseen simulators 0.2 explains 0.46 of the field against 0.34
+            (docs/training.md, "The velocity encoder's pretraining"). Saved files
+            carry their slope, so an encoder keeps the one it was trained with.
         input_scale: fields are divided by it before encoding (set by pretraining
             to the data's RMS speed) and multiplied back after decoding.
     """
@@ -61,7 +66,7 @@ class VelocityAEConfig:
     kernels: tuple = tuple((k, k) for k in TABLE3_KERNELS)
     strides: tuple = tuple((2, 2) for _ in TABLE3_KERNELS)
     filters: tuple = TABLE3_FILTERS
-    negative_slope: float = 0.01
+    negative_slope: float = 0.2
     input_scale: float = 1.0
 
     def __post_init__(self):
@@ -134,6 +139,8 @@ class VelocityAEConfig:
         for i, (k, s) in enumerate(zip(self.kernels, self.strides)):
             if len(k) != nd or len(s) != nd or min(k) < 1 or min(s) < 1:
                 raise ValueError(f"layer {i + 1}: kernel {k} and stride {s} must be {nd} positive ints")
+        if not 0.0 <= self.negative_slope <= 1.0:
+            raise ValueError(f"negative_slope must lie in [0, 1]; got {self.negative_slope}")
         if self.input_scale <= 0:
             raise ValueError(f"input_scale must be > 0; got {self.input_scale}")
         sizes = self.sizes()

@@ -12,6 +12,7 @@ import functools
 import logging
 import os
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -165,8 +166,10 @@ def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Pat
     env.set_seed(int(seed) + HELD_OUT_SEED_OFFSET)  # unseen simulators for the held-out fields
     held_out = env_velocity_fields(env, max(8, cfg.num_fields // 10), episode_steps=cfg.episode_steps)
     env.close()
-    model, history = pretrain_autoencoder(fields, VelocityAEConfig.table3(env.obs_grid), epochs=cfg.epochs,
-                                          lr=cfg.lr, generator=gen, val_fields=held_out)
+    arch = replace(VelocityAEConfig.table3(env.obs_grid), negative_slope=cfg.negative_slope)
+    model, history = pretrain_autoencoder(fields, arch, epochs=cfg.epochs, lr=cfg.lr, generator=gen,
+                                          val_fields=held_out, lr_milestones=tuple(cfg.lr_milestones),
+                                          mirror=cfg.mirror)
     history["num_fields"] = int(fields.shape[0])
     history["num_held_out"] = int(held_out.shape[0])
     return save_autoencoder(model, out_path), history

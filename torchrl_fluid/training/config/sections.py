@@ -206,8 +206,13 @@ class EncoderConfig:
     lr: float = option(1e-3, gt=0)
     env_batch_size: int = option(8, ge=1)
     episode_steps: int = option(50, ge=1)
+    negative_slope: float = option(0.2, ge=0, le=1)  # of the LeakyReLU (Table 3 gives none)
+    lr_milestones: tuple[float, ...] = option((), gt=0, lt=1)  # the rate drops tenfold after these fractions
+    mirror: bool = False  # train on mirrored fields too (the tank's left-right symmetry)
 
     def checks(self, at):
+        if list(self.lr_milestones) != sorted(self.lr_milestones):
+            yield f"{at('lr_milestones')} must be increasing; got {list(self.lr_milestones)}"
         if self.path and not Path(self.path).is_file():
             yield (f"{at('path')} must name an existing encoder file (recipes/pretrain_encoder.py writes one), "
                    f"or be null to pretrain one into the run folder; got {self.path!r}")
