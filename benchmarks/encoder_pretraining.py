@@ -7,14 +7,16 @@ Then fits Table 3's autoencoder with :func:`torchrl_fluid.modules.pretrain.pretr
 per variant below, each on the first ``num_fields`` recorded fields, and prints the explained fraction
 (1 - MSE / MSE of predicting zero) on each held-out set, beside a 64-component PCA of the same
 training fields (a linear code of the encoder's size). Each variant changes one thing from the row
-above it; the last row is the CPU default of ``configs/encoder/pretrain.yaml``.
+above it; ``20_epochs`` is the fit of the CPU default (``configs/encoder/pretrain.yaml``). The fields
+stay fixed, so the rows differ by the fit alone; ``recipes/pretrain_encoder.py`` measures the default
+on held-out simulators of its own.
 
 The last line is one JSON object: ``{variant: {held-out set: explained fraction}}``.
 
-    python benchmarks/encoder_pretraining.py [--variants default] [--cache /tmp/fields]
+    python benchmarks/encoder_pretraining.py [--variants before mirror] [--cache /tmp/fields]
 
 Recording takes about 6 minutes on 2 cores; ``--cache DIR`` keeps the fields for a rerun. The fits
-take 2 to 12 minutes each.
+take 2 to 16 minutes each (an hour in all).
 """
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ VARIANTS = {
     "lr_drops": (4000, 15, 0.2, (0.7, 0.9), False),
     "mirror": (4000, 15, 0.2, (0.7, 0.9), True),
     "16k_fields": (16000, 10, 0.2, (0.7, 0.9), True),
-    "default": None,  # configs/encoder/pretrain.yaml
+    "20_epochs": (16000, 20, 0.2, (0.7, 0.9), True),
 }
 HELD_OUT = {"mpm64": ({}, 800), "mpm96": ({"resolutions": [96]}, 800), "sph64": ({"solvers": ["sph"]}, 400)}
 
@@ -82,10 +84,7 @@ def main() -> None:
     from torchrl_fluid.sim import init_taichi
 
     init_taichi("cpu")
-    default = OmegaConf.load(ROOT / "configs/encoder/pretrain.yaml")
-    variants = dict(VARIANTS, default=(default.num_fields, default.epochs, default.negative_slope,
-                                       tuple(default.lr_milestones), default.mirror))
-    chosen = {k: variants[k] for k in args.variants}
+    chosen = {k: VARIANTS[k] for k in args.variants}
     fields = record(args.cache, max(v[0] for v in chosen.values()))
     held = {k: fields[k].float() for k in HELD_OUT}
     results = {}

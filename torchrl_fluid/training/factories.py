@@ -151,9 +151,10 @@ def _build_in_worker(env_cfg, batch_size, seed, encoder, task_representation, ar
 def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Path, seed: int = 0) -> tuple[Path, dict]:
     """Pretrain the velocity autoencoder on random-action fields of the env, save it, return (path, history).
 
-    ``encoder_cfg``: ``num_fields``, ``epochs``, ``batch_size`` (of the field
-    collection env), ``lr``, ``episode_steps``. The architecture is Table 3's
-    for the env's observation grid. The held-out fields (a tenth as many, at
+    ``encoder_cfg``: ``num_fields``, ``epochs``, ``env_batch_size`` (of the field
+    collection env), ``lr``, ``lr_milestones``, ``mirror``, ``episode_steps``,
+    ``negative_slope``. The architecture is Table 3's for the env's observation
+    grid with that LeakyReLU slope. The held-out fields (a tenth as many, at
     least 8) come from other simulators than the training ones (the env
     reseeded), so ``history["val_explained"]`` measures what the encoder
     carries of fields it has not seen.
