@@ -36,7 +36,7 @@ def pretrain_autoencoder(fields: torch.Tensor, config: VelocityAEConfig | None =
     epoch to the next; the drops let it settle.
 
     ``mirror``: each batch sees half its 2D fields mirrored left to right
-    (u_x negated), the tank's symmetry: twice the scenes for the same
+    (u_x negated), the tank's symmetry to half a simulation cell: twice the scenes for the same
     simulation time. Needs (N, 2, H, W) fields with x along W, u_x first.
 
     Returns:
