@@ -52,8 +52,9 @@ def record(cache: Path | None, num_fields: int) -> dict[str, torch.Tensor]:
     out = {}
     for name, (dist, n, seed) in wanted.items():
         path = cache / f"{name}.pt" if cache else None
-        if path and path.is_file() and torch.load(path).shape[0] >= n:
-            out[name] = torch.load(path)[:n]
+        kept = torch.load(path) if path and path.is_file() else None
+        if kept is not None and kept.shape[0] >= n:
+            out[name] = kept[:n]
             continue
         cfg = copy.deepcopy(base)
         cfg["distribution"].update(dist)
@@ -74,6 +75,12 @@ def explained(predict, fields: torch.Tensor) -> float:
         return 1.0 - float((predict(fields) - fields).pow(2).mean()) / float(fields.pow(2).mean())
 
 
+def project(fields: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
+    """``fields`` projected onto the span of ``basis`` (K, C * H * W): a K-component linear code."""
+    flat = fields.reshape(fields.shape[0], -1)
+    return (flat @ basis.T @ basis).reshape(fields.shape)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
@@ -90,10 +97,10 @@ def main() -> None:
     results = {}
     for name, (n, epochs, slope, milestones, mirror) in chosen.items():
         train = fields["train"][:n].float()
-        if "pca64" not in results or n not in results["pca64"]:
+        pca = results.setdefault("pca64", {})
+        if n not in pca:
             basis = torch.linalg.svd(train.reshape(n, -1), full_matrices=False)[2][:64]
-            project = lambda u: (u.reshape(u.shape[0], -1) @ basis.T @ basis).reshape(u.shape)  # noqa: E731
-            results.setdefault("pca64", {})[n] = {k: round(explained(project, v), 3) for k, v in held.items()}
+            pca[n] = {k: round(explained(lambda u: project(u, basis), v), 3) for k, v in held.items()}
         t = time.perf_counter()
         gen = torch.Generator().manual_seed(0)
         torch.manual_seed(0)
