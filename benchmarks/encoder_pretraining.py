@@ -7,7 +7,7 @@ Then fits Table 3's autoencoder with :func:`torchrl_fluid.modules.pretrain.pretr
 per variant below, each on the first ``num_fields`` recorded fields, and prints the explained fraction
 (1 - MSE / MSE of predicting zero) on each held-out set, beside a 64-component PCA of the same
 training fields (a linear code of the encoder's size). Each variant changes one thing from the row
-above it; ``20_epochs`` is the fit of the CPU default (``configs/encoder/pretrain.yaml``). The fields
+above it; ``24k_fields`` is the fit of the CPU default (``configs/encoder/pretrain.yaml``). The fields
 stay fixed, so the rows differ by the fit alone; ``recipes/pretrain_encoder.py`` measures the default
 on held-out simulators of its own.
 
@@ -39,6 +39,7 @@ VARIANTS = {
     "mirror": (4000, 15, 0.2, (0.7, 0.9), True),
     "16k_fields": (16000, 10, 0.2, (0.7, 0.9), True),
     "20_epochs": (16000, 20, 0.2, (0.7, 0.9), True),
+    "24k_fields": (24000, 20, 0.2, (0.7, 0.9), True),
 }
 HELD_OUT = {"mpm64": ({}, 800), "mpm96": ({"resolutions": [96]}, 800), "sph64": ({"solvers": ["sph"]}, 400)}
 

@@ -159,7 +159,7 @@ def test_the_other_recipes_configs_are_checked(tmp_path):
     assert parse(RenderConfig, compose("render", [f"checkpoint={ckpt}"])).resolution == 512
     assert problems([f"checkpoint={ckpt}", "resolution=8"], "render", RenderConfig)[0].startswith(
         "resolution=8, solver='mpm': resolutions must be ints in [32, 1024]")
-    assert parse(PretrainEncoderConfig, compose("pretrain_encoder")).encoder.num_fields == 16000
+    assert parse(PretrainEncoderConfig, compose("pretrain_encoder")).encoder.num_fields == 24000
     assert problems(["encoder.num_fields=0"], "pretrain_encoder", PretrainEncoderConfig) == [
         "encoder.num_fields must be >= 1; got 0"]
     assert problems(["encoder.negative_slope=2"], "pretrain_encoder", PretrainEncoderConfig) == [
