@@ -33,19 +33,6 @@ def surface_heights(sim, scene, x_lo, x_hi, bins):
     return torch.tensor(tops)
 
 
-def water_level_away_from(sim, scene, x_centre, clearance=0.15, bins=24):
-    """Free-surface height far from a ball: median of column tops, plus half a particle spacing."""
-    from torchrl_fluid.sim.scene2d.layout import tank_walls
-
-    lo, hi = tank_walls(sim.cfg)
-    tops = surface_heights(sim, scene, lo + 0.01, hi - 0.01, bins)
-    edges = torch.linspace(lo + 0.01, hi - 0.01, bins + 1)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    far = (centres - x_centre).abs() > clearance
-    spacing = 1.0 / (sim.n * sim.cfg.particles_per_cell)
-    return tops[far].median().item() + 0.5 * spacing
-
-
 def fraction_inside_bodies(sim, tol_cells=0.05):
     """Fraction of water particles (all scenes) deeper than tol inside a ball or the spoon."""
     x, _, mask = sim.particles()

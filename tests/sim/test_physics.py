@@ -1,12 +1,15 @@
 """The 2D MPM simulator against physical laws: conservation, rest, Archimedes, free fall."""
 
+import math
+
 import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D
+from torchrl_fluid.sim.scene2d.floating import floating_equilibrium, submerged_fractions, water_level
 from torchrl_fluid.sim.scene2d.layout import pool_box, submerged_fraction, tank_walls
 
-from .helpers import fraction_inside_bodies, kinetic_energy, surface_heights, water_level_away_from
+from .helpers import fraction_inside_bodies, kinetic_energy, surface_heights
 
 
 def random_commands(B, gen, scale=1.0):
@@ -112,7 +115,7 @@ def archimedes_run():
 
 
 def submerged(sim, scene, y, r):
-    level = water_level_away_from(sim, scene, 0.5)
+    level = water_level(sim, scene, 0.5)
     return submerged_fraction(torch.tensor(level - (y - r)), torch.tensor(r)).item()
 
 
@@ -161,3 +164,35 @@ def test_free_fall_matches_g_t2_over_2():
         checked += 1
     assert checked >= 10, "the ball landed before the check had enough samples"
     assert t > 0.12
+
+
+def test_submerged_fraction_reads_the_layouts_archimedes_depth(sim64):
+    """The default layout puts a floating ball at Archimedes' depth; the measurement reads it back.
+
+    At reset the water is the pool's lattice (its top at the still-water line) minus what the ball
+    covers, while the ball sits at its depth under the level raised by its displaced area
+    (pi r^2 ratio / pool width, 0.09 of a cell here), so the reading is low by that rise: at most
+    0.03 of the disc for a disc of 1.9 cells (its waterline chord over its area, times the rise).
+    """
+    sim = sim64
+    params = SceneParams2D.default(2, max_balls=5, num_balls=1, gravity=30.0)
+    params.density_ratio[:, 0] = torch.tensor([0.45, 0.8])
+    sim.reset(params, generator=torch.Generator().manual_seed(3))
+    fr = submerged_fractions(sim)
+    assert fr.shape == (2, 5) and torch.isnan(fr[:, 1:]).all(), "empty ball slots must read NaN"
+    x0, x1, _, _ = pool_box(sim.cfg)
+    rise = math.pi * 0.03**2 * params.density_ratio[:, 0] / (x1 - x0)
+    chord_over_area = 2 * 0.03 / (math.pi * 0.03**2)  # at most the diameter
+    low = fr[:, 0] - params.density_ratio[:, 0]
+    assert (low <= 1e-3).all() and (low >= -rise * chord_over_area - 5e-3).all(), (fr[:, 0], rise)
+
+
+def test_floating_equilibrium_refuses_what_it_cannot_measure(sim64):
+    with pytest.raises(ValueError, match="one per ratio"):
+        floating_equilibrium(sim64, [0.5, 0.6, 0.7])
+    with pytest.raises(ValueError, match=r"ratios must lie in \(0, 1\)"):
+        floating_equilibrium(sim64, [0.5, 1.2])
+    with pytest.raises(ValueError, match="start must be one of"):
+        floating_equilibrium(sim64, [0.5, 0.6], start="sideways")
+    with pytest.raises(ValueError, match="measure <= steps"):
+        floating_equilibrium(sim64, [0.5, 0.6], steps=10, measure=20)

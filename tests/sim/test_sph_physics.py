@@ -5,11 +5,12 @@ import pytest
 import torch
 
 from torchrl_fluid.sim import SceneParams2D, ScriptedScoop, SPH2DConfig, SPHSimulator2D
+from torchrl_fluid.sim.scene2d.floating import water_level
 from torchrl_fluid.sim.scene2d.layout import floating_depth, submerged_fraction, tank_walls
 from torchrl_fluid.sim.scene2d.params import VALID_RANGES
 from torchrl_fluid.sim.scene2d.spoon import spoon_sdf
 
-from .helpers import fraction_inside_bodies, water_level_away_from
+from .helpers import fraction_inside_bodies
 
 
 def spoon_area(pose, shape, n=800):
@@ -96,7 +97,7 @@ def archimedes_run(sim40, rest_run):
         if t >= 40 and t % 3 == 0:
             y = sim.state(grid=False).balls[:, 0, 1].clone()
             ys.append(y)
-            levels = [water_level_away_from(sim, b, 0.5) for b in range(3)]
+            levels = [water_level(sim, b, 0.5) for b in range(3)]
             fractions.append(torch.tensor([submerged_fraction(torch.tensor(levels[b] - (y[b].item() - r)), torch.tensor(r)).item() for b in range(3)]))
             inside.append(fraction_inside_bodies(sim))
     return sim, torch.stack(ys), torch.stack(fractions), inside

@@ -38,9 +38,15 @@ def tank_walls(cfg) -> tuple[float, float]:
 
 
 def pool_box(cfg) -> tuple[float, float, float, float]:
-    """(x0, x1, y0, y1) of the initial water block, inside the tank walls."""
+    """(x0, x1, y0, y1) of the initial water block, inside the tank walls.
+
+    ``y1`` is the still-water line: the top of the particle lattice's last row (its
+    centre plus half a spacing), the whole rows nearest to ``water_depth``, so that
+    balls placed at a depth under it sit at that depth in the water actually there.
+    """
     lo, hi = tank_walls(cfg)
-    return lo, hi, lo, lo + cfg.water_depth
+    h = 1.0 / (cfg.resolution * cfg.particles_per_cell)
+    return lo, hi, lo, lo + round(cfg.water_depth / h) * h
 
 
 def _lattice(cfg) -> torch.Tensor:
