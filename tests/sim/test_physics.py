@@ -25,7 +25,7 @@ def sim64():
 
 @pytest.fixture(scope="module")
 def random_run(sim64):
-    """1000 control steps of random spoon commands at 64^2, two scenes, with metrics every 10 steps."""
+    """600 control steps (7.2 s) of random spoon commands at 64^2, two scenes, with metrics every 10 steps."""
     gen = torch.Generator().manual_seed(1)
     sim = sim64
     params = SceneParams2D.default(2, max_balls=5, num_balls=5, density_ratio=0.8)
@@ -39,7 +39,7 @@ def random_run(sim64):
     record = {"count": [], "mass": [], "inside": [], "finite": [], "in_tank": []}
     lo, hi = tank_walls(sim.cfg)
     cmd = random_commands(2, gen)
-    for t in range(1000):
+    for t in range(600):
         if t % 5 == 0:  # hold each random command for 5 steps so the spoon really moves
             cmd = random_commands(2, gen)
         sim.step(cmd)

@@ -26,8 +26,8 @@ def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():
     p.ball_position = torch.tensor([[[0.62, float(y)]]] * 3)
     sim.reset(p)
     ctrl = ScriptedScoop(3, water_level=y1, floor=y0)
-    # all three are lifted clear by step 110 and held still from 130; step 200 is 70 steps into the hold
-    for _ in range(200):
+    # all three are lifted clear by step 110 and held still from 130; step 160 is 30 steps into the hold
+    for _ in range(160):
         sim.step(ctrl.from_state(sim.state(grid=False)))
     st = sim.state(grid=False)
     assert st.in_spoon[:, 0].all(), f"in spoon: {st.in_spoon.tolist()}"

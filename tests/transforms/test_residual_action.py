@@ -122,7 +122,6 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     env = make_training_env(cfg, 2, 0, encoder)
     assert uses_residual(env) and isinstance(env.transform[-1], ResidualAction)
     assert env.transform[-1].scale == 0.3
-    assert not uses_residual(make_training_env({**cfg, "residual": None}, 2, 0, encoder))
     with pytest.raises(ValueError, match="scripted baseline needs an env without env.residual"):
         make_scripted_policy(env)
     # on the residual env the demonstrator is the zero residual (the scripted controller itself)
@@ -131,6 +130,7 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     td = env.rollout(3, behaviour, break_when_any_done=False)
     assert torch.equal(td["action"], torch.zeros_like(td["action"])) and bool(td["demonstration"].all())
     plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
+    assert not uses_residual(plain)
     shown = plain.rollout(3, make_scripted_policy(plain), break_when_any_done=False)
     plain.close()  # each env below takes the closed one's simulators instead of compiling its own
     torch.testing.assert_close(td["next", "applied_action"], shown["action"])
@@ -163,6 +163,7 @@ def test_an_untrained_zero_mean_agent_on_the_residual_env_is_the_scripted_contro
         acted = env.rollout(STEPS, agent.policy(), break_when_any_done=False)
     env.close()  # each env below takes the closed one's simulators instead of compiling its own
     plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
+    assert not uses_residual(plain)
     shown = plain.rollout(STEPS, make_scripted_policy(plain), break_when_any_done=False)
     plain.close()
     torch.testing.assert_close(acted["next", "applied_action"], shown["action"])
