@@ -6,7 +6,9 @@ the still-water line ("surface"), dropped from 0.1 above it ("above") or two
 radii below it ("below"), the spoon parked out of the water, zero commands
 (gravity 30, stiffness 800). Prints the mean submerged fraction over the last steps against
 the density ratio (Archimedes: they are equal), and the largest error per row.
-The last line is one JSON object: ``fractions`` and ``max_abs_error`` per
+Each row also prints the largest standard deviation of a fraction over the
+measured steps (a ball that has not settled shows a large one). The last line
+is one JSON object: ``fractions``, ``max_abs_error`` and ``max_spread`` per
 solver, resolution and start (keys like ``mpm128_above``).
 
     python benchmarks/buoyancy2d.py                      # MPM at 64, 128, 192; SPH at 64, 96
@@ -37,8 +39,9 @@ def measure(sim, solver: str, resolution: int, ratios: list[float], radius: floa
     seconds = time.perf_counter() - t
     cells = radius * resolution
     row = "  ".join(f"{f:.3f}" for f in result.fractions.tolist())
-    print(f"{solver:<4s} {resolution:>4d}^2 {start:<8s} (radius {cells:.1f} cells)  {row}   max |error| {result.max_abs_error:.3f}"
-          f"   ({seconds:.0f} s)", flush=True)
+    print(f"{solver:<4s} {resolution:>4d}^2 {start:<8s} (radius {cells:.1f} cells)  {row}"
+          f"   max |error| {result.max_abs_error:.3f}"
+          f"   largest spread {result.spread.max().item():.3f}   ({seconds:.0f} s)", flush=True)
     return result
 
 
@@ -52,14 +55,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300, help="control steps per run")
     ap.add_argument("--measure", type=int, default=150, help="the last control steps the fraction is averaged over")
     ap.add_argument("--starts", nargs="+", default=["surface", "above", "below"], choices=list(STARTS),
-                    help="where each ball starts: centre on the still-water line, dropped from 0.1 above, 2 radii below")
+                    help="where each ball starts: on the still-water line, dropped from 0.1 above, 2 radii below")
     ap.add_argument("--water-depth", type=float, default=0.3, help="the initial pool's depth (the scenes' 0.3)")
     args = ap.parse_args()
     init_taichi("cpu")
     print(f"machine: {os.cpu_count()} cores; radius {args.radius}; {args.steps} steps, the last {args.measure} "
           f"measured; water depth {args.water_depth}", flush=True)
     print("submerged fraction at density ratio " + "  ".join(f"{r:.3f}" for r in args.ratios), flush=True)
-    fractions, errors = {}, {}
+    fractions, errors, spreads = {}, {}, {}
     for solver in args.solvers:
         for res in args.resolutions or DEFAULT_RESOLUTIONS[solver]:
             sim = simulator(solver, res, len(args.ratios), args.water_depth)
@@ -68,8 +71,11 @@ def main() -> None:
                 key = f"{solver}{res}_{start}"
                 fractions[key] = [round(f, 4) for f in result.fractions.tolist()]
                 errors[key] = round(result.max_abs_error, 4)
+                spreads[key] = round(result.spread.max().item(), 4)
     print(json.dumps({"ratios": args.ratios, "radius": args.radius, "steps": args.steps, "measure": args.measure,
-                      "water_depth": args.water_depth, "starts": args.starts, "fractions": fractions, "max_abs_error": errors}))
+                      "water_depth": args.water_depth, "starts": args.starts, "fractions": fractions,
+                      "max_abs_error": errors,
+                      "max_spread": spreads}))
 
 
 if __name__ == "__main__":

@@ -196,3 +196,16 @@ def test_floating_equilibrium_refuses_what_it_cannot_measure(sim64):
         floating_equilibrium(sim64, [0.5, 0.6], start="sideways")
     with pytest.raises(ValueError, match="measure <= steps"):
         floating_equilibrium(sim64, [0.5, 0.6], steps=10, measure=20)
+
+
+def test_floating_equilibrium_finds_archimedes_depth_of_light_balls(sim64):
+    """The protocol itself, short: 0.3 and 0.5 balls released on the still-water line settle at their ratio.
+
+    100 control steps at 64^2, the last 40 measured (measured: 0.306 and 0.539, spreads 0.028 and
+    0.004; the benchmark's 300-step run reads 0.303 and 0.539, docs/simulator.md); dropped from above
+    instead, the same balls are still bobbing at step 100 (spreads 0.054 and 0.111).
+    """
+    result = floating_equilibrium(sim64, [0.3, 0.5], steps=100, measure=40)
+    assert result.fractions.shape == (2,) and torch.equal(result.errors, result.fractions - result.ratios)
+    assert result.max_abs_error < 0.08, result.fractions.tolist()
+    assert (result.spread < 0.05).all(), f"not settled: {result.spread.tolist()}"

@@ -18,10 +18,11 @@ from .params import DEFAULT_BALL_RADIUS, SceneParams2D
 
 # Where the protocol parks the spoon: high in a corner, out of the water and away from the ball.
 PARKED_SPOON = (0.15, 0.85, 0.0)
-# Where a ball starts, as its centre's height above the still-water line: on it ("surface", half
-# submerged), dropped from above ("above": it plunges, as a ball falling off the spoon does) or
-# released at depth ("below": it rises through the surface). A right solver ends all three alike.
-STARTS = {"surface": 0.0, "above": 0.1, "below": None}  # below: two radii under the line
+# Where a ball starts: its centre's height above the still-water line, as (tank units, ball radii).
+# On the line ("surface", half submerged), dropped from 0.1 above it ("above": it plunges, as a ball
+# falling off the spoon does) or released two radii below it ("below": it rises through the surface).
+# A right solver ends all three alike.
+STARTS = {"surface": (0.0, 0.0), "above": (0.1, 0.0), "below": (0.0, -2.0)}
 
 
 def water_level(sim, scene: int, away_from: float, clearance: float = 0.15, bins: int = 24) -> float:
@@ -32,8 +33,12 @@ def water_level(sim, scene: int, away_from: float, clearance: float = 0.15, bins
     spacing above its centre).
     """
     x, _, mask = sim.particles()
-    x = x[scene][mask[scene]]
-    lo, hi = tank_walls(sim.cfg)
+    return _level(x[scene][mask[scene]], sim.cfg, away_from, clearance, bins)
+
+
+def _level(x: torch.Tensor, cfg, away_from: float, clearance: float, bins: int = 24) -> float:
+    """:func:`water_level` from one scene's live particle positions ``x`` (P, 2)."""
+    lo, hi = tank_walls(cfg)
     edges = torch.linspace(lo + 0.01, hi - 0.01, bins + 1)
     column = torch.bucketize(x[:, 0].contiguous(), edges) - 1
     tops = torch.full((bins,), float("-inf")).scatter_reduce(
@@ -42,7 +47,7 @@ def water_level(sim, scene: int, away_from: float, clearance: float = 0.15, bins
     far = ((centres - away_from).abs() > clearance) & torch.isfinite(tops)
     if not bool(far.any()):
         raise ValueError(f"no water column lies {clearance} away from x = {away_from}; lower the clearance")
-    spacing = 1.0 / (sim.cfg.resolution * sim.cfg.particles_per_cell)
+    spacing = 1.0 / (cfg.resolution * cfg.particles_per_cell)
     return tops[far].median().item() + 0.5 * spacing
 
 
@@ -53,13 +58,14 @@ def submerged_fractions(sim, clearance: float = 0.15) -> torch.Tensor:
     away from the first).
     """
     st = sim.state(grid=False)
+    x, _, mask = sim.particles()
     centre, radius, present = st.balls[..., :2], st.ball_radius, st.ball_mask
     out = torch.full(radius.shape, float("nan"))
     for b in range(radius.shape[0]):
         if not bool(present[b].any()):
             continue
         first = int(present[b].nonzero()[0])
-        level = water_level(sim, b, centre[b, first, 0].item(), clearance)
+        level = _level(x[b][mask[b]], sim.cfg, centre[b, first, 0].item(), clearance)
         depth = level - (centre[b, :, 1] - radius[b])
         out[b] = torch.where(present[b], submerged_fraction(depth, radius[b]), out[b])
     return out
@@ -72,7 +78,6 @@ class FloatingEquilibrium:
     ratios: torch.Tensor  # (R,) ball/water density of each scene's ball
     fractions: torch.Tensor  # (R,) mean submerged fraction over the measured steps
     spread: torch.Tensor  # (R,) the fraction's standard deviation over them (has the ball settled?)
-    height_std_cells: torch.Tensor  # (R,) the ball's height's standard deviation, in cells
 
     @property
     def errors(self) -> torch.Tensor:
@@ -105,25 +110,23 @@ def floating_equilibrium(sim, ratios, radius: float = DEFAULT_BALL_RADIUS, steps
     if start not in STARTS:
         raise ValueError(f"start must be one of {tuple(STARTS)}; got {start!r}")
     if not 0 < measure <= steps or every < 1:
-        raise ValueError(f"need 0 < measure <= steps and every >= 1; got steps={steps}, measure={measure}, every={every}")
+        raise ValueError(f"need 0 < measure <= steps and every >= 1; got steps={steps}, measure={measure}, "
+                         f"every={every}")
     params = SceneParams2D.default(n, max_balls=sim.N, num_balls=1, ball_radius=radius, gravity=gravity,
                                    stiffness=stiffness)
-    params.density_ratio = params.density_ratio.clone()
     params.density_ratio[:, 0] = ratios
     _, _, _, still = pool_box(sim.cfg)
     position = torch.zeros(n, sim.N, 2)
-    lift = -2.0 * radius if STARTS[start] is None else STARTS[start]
-    position[:, 0] = torch.tensor([0.5, still + lift])
+    above, radii = STARTS[start]
+    position[:, 0] = torch.tensor([0.5, still + above + radii * radius])
     params.ball_position = position
     params.spoon_pose = torch.tensor([PARKED_SPOON] * n)
     sim.reset(params)
-    fractions, heights = [], []
+    fractions = []
     for t in range(steps):
         sim.step(torch.zeros(n, 3))
         if t >= steps - measure and (steps - 1 - t) % every == 0:
             fractions.append(submerged_fractions(sim)[:, 0])
-            heights.append(sim.state(grid=False).balls[:, 0, 1].clone())
-    fr, ys = torch.stack(fractions), torch.stack(heights)
-    return FloatingEquilibrium(ratios=ratios, fractions=fr.mean(0), spread=fr.std(0) if len(fr) > 1 else fr[0] * 0,
-                               height_std_cells=(ys.std(0) if len(ys) > 1 else ys[0] * 0) / sim.dx)
+    fr = torch.stack(fractions)
+    return FloatingEquilibrium(ratios=ratios, fractions=fr.mean(0), spread=fr.std(0, correction=0))
 
