@@ -18,7 +18,7 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	rm -rf demo_output
-	$(PY) recipes/scoop.py experiment=demo hydra.run.dir=demo_output
+	$(PY) recipes/train.py experiment=demo hydra.run.dir=demo_output
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder

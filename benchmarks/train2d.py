@@ -1,4 +1,4 @@
-"""Training-loop throughput at the CPU default of ``recipes/scoop.py``, split by where the time goes.
+"""Training-loop throughput at the CPU default of ``recipes/train.py``, split by where the time goes.
 
 Builds the recipe's own pieces from ``configs/scoop.yaml`` (hydra overrides on the command line): the
 training env (Scoop2D, velocity encoding, task reordering, the residual over the scripted controller),
@@ -56,11 +56,11 @@ def main() -> None:
     from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
     from torchrl_fluid.sim import init_taichi
     from torchrl_fluid.training import make_agent, make_buffer, make_collector, make_training_env, make_updater
-    from torchrl_fluid.training.config import ScoopConfig, parse
+    from torchrl_fluid.training.config import TrainRecipeConfig, parse
     from torchrl_fluid.transforms import ResidualAction, VelocityEncoding
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = parse(ScoopConfig, compose("scoop", overrides=args.overrides))
+        cfg = parse(TrainRecipeConfig, compose("scoop", overrides=args.overrides))
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
     torch.manual_seed(0)
     B, task_repr = cfg.train.env_batch_size, cfg.algo.task_representation

@@ -1,5 +1,6 @@
-# recipes/scoop.py: meta-RL SAC on solid scooping (paper section 5.1, Table 6).
-# Groups: env, algo, buffer, collector, logger, encoder; experiment=<name> applies a preset last.
+# recipes/train.py: meta-RL SAC on solid scooping (paper section 5.1, Table 6).
+# Groups: env, algo, buffer, collector, logger, encoder; benchmark=<name> (configs/<name>.yaml picks it)
+# replaces this file's choices for another benchmark; experiment=<name> applies a preset last.
 # Defaults are the CPU config: 64^2 MPM simulators (the paper trains at 128-192), a 32x32 observation.
 defaults:
   - env: scoop2d
@@ -9,6 +10,7 @@ defaults:
   - logger: wandb
   - encoder: pretrain
   - _self_
+  - benchmark: null        # benchmark=<name> (what --config-name <name> picks): a 3D benchmark's sections
   - experiment: null
 
 env:

@@ -1,4 +1,4 @@
-# recipes/scoop.py --config-name targeted_scoop: targeted scooping (paper section 5.2, Table 7, Figure 9):
+# recipes/train.py --config-name targeted_scoop: targeted scooping (paper section 5.2, Table 7, Figure 9):
 # 2 good balls among env.num_bad bad ones; task representation and trajectory HER on by default.
 # The env is the paper's density draw read literally (one fluid-to-solid ratio per simulator, shared
 # by its balls): good and bad balls are then physically alike, which the task representation's

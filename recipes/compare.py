@@ -5,7 +5,7 @@
 
 (hydra's override grammar needs the inner quotes around a title with spaces or parentheses.)
 
-Reads each run folder's ``results.json`` (``recipes/scoop.py``'s final protocol
+Reads each run folder's ``results.json`` (``recipes/train.py``'s final protocol
 or ``recipes/evaluate.py``'s, one schema: :mod:`torchrl_fluid.training.results`) and CSV log; writes ``compare.md`` (the table
 with each run's frames and training hours, then each method paired with
 ``paired_against``'s run on the same simulators) and a PNG with one line per run.

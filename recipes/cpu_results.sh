@@ -39,7 +39,7 @@ for run in $RUNS; do
     args+=(experiment="$variant" evaluation.scripted=false)
   fi
   # one training script; the benchmark is its config (configs/scoop.yaml, configs/targeted_scoop.yaml)
-  nohup $PY recipes/scoop.py --config-name "$bench" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
+  nohup $PY recipes/train.py --config-name "$bench" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
   pids+=($!)
   echo "started $bench/$variant (pid $!)"
 done

@@ -9,7 +9,7 @@ runs ``num_simulators`` unseen simulators x ``trials`` episodes; the trained
 controllers adapt z online from each episode's first tuples. Writes
 ``results.md`` (Table 6/7 form: one row per method and setting, the paired
 differences, then the per-simulator tables) and ``results.json`` (the schema
-of :mod:`torchrl_fluid.training.results`, as ``recipes/scoop.py`` writes it),
+of :mod:`torchrl_fluid.training.results`, as ``recipes/train.py`` writes it),
 and a video per method.
 """
 from __future__ import annotations

@@ -1,8 +1,8 @@
 # @package _global_
-# The paper's own settings, as far as it gives them, for recipes/scoop.py (and --config-name
+# The paper's own settings, as far as it gives them, for recipes/train.py (and --config-name
 # targeted_scoop): sized for a GPU (the paper: about 35 hours of training on one RTX 2080 Ti).
-#   python recipes/scoop.py experiment=paper
-#   python recipes/scoop.py --config-name targeted_scoop experiment=paper
+#   python recipes/train.py experiment=paper
+#   python recipes/train.py --config-name targeted_scoop experiment=paper
 # Each value cites where it comes from; "not given" marks a value the paper does not state (then the
 # library's default or the usual SAC value). docs/training.md, "The paper's settings", lists them.
 # A reduced-size CPU run of this preset: tests/recipes/test_paper_preset.py.

@@ -14,7 +14,7 @@ import pytest
 from hydra import compose as hydra_compose, initialize_config_dir
 
 from torchrl_fluid.training.config import (CompareConfig, ConfigError, EvaluateConfig, PretrainEncoderConfig,
-                                           RenderConfig, ScoopConfig, as_plain, parse)
+                                           RenderConfig, TrainRecipeConfig, as_plain, parse)
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -25,7 +25,7 @@ def compose(config_name: str, overrides=(), config_dir: Path = CONFIGS):
         return hydra_compose(config_name, list(overrides))
 
 
-def problems(overrides, config_name="scoop", schema=ScoopConfig, config_dir: Path = CONFIGS) -> list[str]:
+def problems(overrides, config_name="scoop", schema=TrainRecipeConfig, config_dir: Path = CONFIGS) -> list[str]:
     """The problems parse() reports for the composed config (a test failure if it reports none)."""
     cfg = compose(config_name, overrides, config_dir)
     with pytest.raises(ConfigError) as info:
@@ -105,14 +105,14 @@ def test_every_problem_is_reported_at_once():
     assert len(found) == 4
     cfg = compose("scoop", ["algo.agent.lr=-1", "video.size=8"])
     with pytest.raises(ValueError, match=re.escape("2 config problems:\n  - algo.agent.lr must be > 0; got -1")):
-        parse(ScoopConfig, cfg)
+        parse(TrainRecipeConfig, cfg)
 
 
 def test_a_missing_required_value_is_named():
-    plain = as_plain(parse(ScoopConfig, compose("scoop")))
+    plain = as_plain(parse(TrainRecipeConfig, compose("scoop")))
     del plain["train"]["total_frames"]
     with pytest.raises(ConfigError, match=re.escape("train needs a 'total_frames' (an int >= 1)")):
-        parse(ScoopConfig, plain)
+        parse(TrainRecipeConfig, plain)
     found = problems([], config_name="render", schema=RenderConfig)  # checkpoint: ??? (omegaconf's mandatory value)
     assert found == ["the config needs a 'checkpoint' (a string)"]
 
@@ -120,19 +120,19 @@ def test_a_missing_required_value_is_named():
 @pytest.mark.parametrize("config_name", ["scoop", "targeted_scoop"])
 @pytest.mark.parametrize("experiment", [None, "demo", "tiny", "sac_random", "sac_fixed", "no_her", "no_task_repr"])
 def test_every_preset_is_valid_and_survives_a_round_trip(config_name, experiment):
-    cfg = parse(ScoopConfig, compose(config_name, [f"experiment={experiment}"] if experiment else []))
-    assert parse(ScoopConfig, as_plain(cfg)) == cfg  # what a checkpoint stores parses back to the same config
+    cfg = parse(TrainRecipeConfig, compose(config_name, [f"experiment={experiment}"] if experiment else []))
+    assert parse(TrainRecipeConfig, as_plain(cfg)) == cfg  # what a checkpoint stores parses back to the same config
     assert cfg.env.name == ("TargetedScoop2D" if config_name == "targeted_scoop" else "Scoop2D")
 
 
 def test_the_parsed_config_is_typed():
-    cfg = parse(ScoopConfig, compose("scoop", ["experiment=tiny"]))
+    cfg = parse(TrainRecipeConfig, compose("scoop", ["experiment=tiny"]))
     assert cfg.env.obs_grid == (16, 16) and cfg.algo.agent.actor_cells == (32, 32)
     assert isinstance(cfg.algo.agent.lr, float) and cfg.train.total_frames == 160
     assert cfg.env.residual.choose_target is True and cfg.env.residual.scale == 0.01
     # a null option is the library's default: left out of the plain form the factories read
     assert "obs_keys" not in as_plain(cfg)["algo"]["agent"] and "residual" not in as_plain(
-        parse(ScoopConfig, compose("scoop", ["env.residual=null"])))["env"]
+        parse(TrainRecipeConfig, compose("scoop", ["env.residual=null"])))["env"]
 
 
 def test_the_other_recipes_configs_are_checked(tmp_path):

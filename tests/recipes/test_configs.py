@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from torchrl_fluid.envs import SimulatorDistribution
 from torchrl_fluid.training import evaluation_env_config
-from torchrl_fluid.training.config import ScoopConfig, parse
+from torchrl_fluid.training.config import TrainRecipeConfig, parse
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 GROUPS = ("env", "algo", "buffer", "collector", "logger", "encoder")
@@ -48,7 +48,7 @@ def test_every_combination_composes(config_name):
     for overrides in runs:
         cfg = compose(config_name=config_name, overrides=overrides)
         resolved = OmegaConf.to_container(cfg, resolve=True)  # every interpolation resolves
-        parse(ScoopConfig, cfg)  # every value is valid (a ConfigError lists any that is not)
+        parse(TrainRecipeConfig, cfg)  # every value is valid (a ConfigError lists any that is not)
         assert resolved["env"]["name"] in ("Scoop2D", "TargetedScoop2D")
         assert resolved["train"]["total_frames"] > 0
         for o in overrides:
@@ -149,7 +149,7 @@ def test_unknown_option_is_a_clear_error():
 @pytest.mark.parametrize("config_name", ["scoop", "targeted_scoop"])
 def test_paper_preset_is_the_papers_settings(config_name):
     cfg = compose(config_name=config_name, overrides=["experiment=paper"])
-    parse(ScoopConfig, cfg)
+    parse(TrainRecipeConfig, cfg)
     env, train = cfg.env, cfg.train
     assert list(env.distribution.resolutions) == [128, 144, 160, 176, 192]  # Table 2: 128^2 ~ 192^2
     assert list(env.obs_grid) == [128, 128] and env.max_steps == 150 and env.residual is None

@@ -80,7 +80,7 @@ def encoder(work, encoder_run) -> Path:
 @pytest.fixture(scope="module")
 def full_run(work, encoder) -> Run:
     """4 iterations of 4 scenes x 10 steps, checks every 2 iterations, wandb offline, videos."""
-    return run_recipe("scoop", work / "scoop_full", *TINY, f"encoder.path={encoder}", "logger.mode=offline",
+    return run_recipe("train", work / "scoop_full", *TINY, f"encoder.path={encoder}", "logger.mode=offline",
                       "video.size=64")
 
 
@@ -90,14 +90,14 @@ def resumed_runs(work, encoder) -> tuple[Run, Run]:
     run_dir = work / "scoop_resumed"
     common = [*TINY, f"encoder.path={encoder}", "logger.mode=offline", "video.enabled=false",
               "evaluation.scripted=false"]
-    first = run_recipe("scoop", run_dir, *common, "train.total_frames=80")
-    return first, run_recipe("scoop", run_dir, *common)
+    first = run_recipe("train", run_dir, *common, "train.total_frames=80")
+    return first, run_recipe("train", run_dir, *common)
 
 
 @pytest.fixture(scope="module")
 def targeted_run(work, encoder) -> Run:
     """Targeted scooping as a config of the same script; demonstrations without the residual, cloned."""
-    return run_recipe("scoop", work / "targeted", *TINY, f"encoder.path={encoder}", "logger=csv",
+    return run_recipe("train", work / "targeted", *TINY, f"encoder.path={encoder}", "logger=csv",
                       "train.total_frames=80", "video.size=64", "evaluation.scripted=false", "env.residual=null",
                       "train.prefill.policy=scripted", "train.prefill.demo_scenes=1", "algo.agent.bc_weight=5",
                       "train.eval_every=0", config_name="targeted_scoop")
@@ -114,7 +114,7 @@ def paper_run(work, encoder) -> Run:
              "algo.agent.latent_dim=4", "algo.agent.context_length=4", "buffer.capacity=64", "train.eval_every=0",
              "evaluation.num_simulators=2", "evaluation.trials=2", "evaluation.batch_size=4", "evaluation.transfer=[]",
              "video.enabled=false", "logger=csv"]
-    return run_recipe("scoop", work / "paper", "experiment=paper", *small)
+    return run_recipe("train", work / "paper", "experiment=paper", *small)
 
 
 # ------------------------------------------------------------------ pretraining
@@ -325,7 +325,7 @@ def test_render_recipe_adapts_then_records_at_a_higher_resolution(work, full_run
 
 # ------------------------------------------------------------------ a bad config
 def test_a_bad_config_stops_the_recipe_before_anything_is_built(work):
-    run = run_recipe("scoop", work / "bad", *TINY, "algo.agent.lr=-1", "train.num_trajectories=-4",
+    run = run_recipe("train", work / "bad", *TINY, "algo.agent.lr=-1", "train.num_trajectories=-4",
                      "+train.totl_frames=5", "collector.kind=threads", timeout=300)
     assert run.returncode != 0
     for message in ("4 config problems", "algo.agent.lr must be > 0; got -1",

@@ -95,7 +95,7 @@ def test_scoop_recipe_trains_with_two_ray_workers(ray_head, tmp_path):
     """Two iterations of two workers x 4 scenes x 10 steps; the encoder travels to the workers in the env factory
     (an untrained one: what is tested is the collection, not the encoding)."""
     encoder = save_autoencoder(VelocityAutoencoder(VelocityAEConfig.table3((16, 16))), tmp_path / "encoder.pt")
-    run = run_recipe("scoop", tmp_path / "ray", *TINY, *ENV_TINY, "collector=ray", f"collector.address={ray_head}",
+    run = run_recipe("train", tmp_path / "ray", *TINY, *ENV_TINY, "collector=ray", f"collector.address={ray_head}",
                      "collector.num_workers=2", "train.total_frames=160", "logger=csv", "video.enabled=false",
                      "evaluation.scripted=false", "train.eval_every=0", f"encoder.path={encoder}")
     summary = run.summary()

@@ -18,7 +18,7 @@ from .gym_vector import FluidVectorEnv
 from .juggle import Juggle3D
 from .music import MELODIES, MusicScript, load_melody
 from .music_player import MusicPlayer3D
-from .registry import ENVS, ENVS_2D, ENVS_3D, make_env
+from .registry import ENVS, ENVS_2D, ENVS_3D, make_env, valid_options
 from .rewards3d import BALANCE_REWARD, BalanceRewardConfig, balance_reward
 from .rewards3d import MUSIC_REWARD, MusicRewardConfig, music_reward
 from .rewards import SCOOP_REWARD, TARGETED_SCOOP_REWARD, ScoopRewardConfig, scoop_reward, targeted_scoop_reward
@@ -31,6 +31,7 @@ __all__ = [
     "BALANCE_REWARD", "balance_reward",
     "MusicPlayer3D", "MusicScript", "MELODIES", "load_melody", "MusicRewardConfig", "MUSIC_REWARD", "music_reward",
     "FluidScoopEnv2D", "Scoop2D", "TargetedScoop2D", "SimulatorDistribution", "make_env", "ENVS", "ENVS_2D", "ENVS_3D",
+    "valid_options",
     "ScoopRewardConfig", "SCOOP_REWARD", "TARGETED_SCOOP_REWARD", "scoop_reward", "targeted_scoop_reward",
     "ScriptedScoopPolicy", "DEFAULT_BALL_KEYS", "reorder_by_task", "task_order",
     "Juggle3D", "FluidGymEnv", "FluidVectorEnv",

@@ -35,6 +35,13 @@ def _valid_keys(cls) -> list[str]:
     return sorted(keys - _NOT_OPTIONS.get(cls, set()))
 
 
+def valid_options(name: str) -> list[str]:
+    """The option names :func:`make_env` takes for the benchmark ``name`` (ValueError for an unknown name)."""
+    if name not in ENVS:
+        raise ValueError(f"unknown env {name!r}; valid names: {_valid_names()}")
+    return _valid_keys(ENVS[name])
+
+
 def _valid_names() -> str:
     return f"{sorted(ENVS_2D)} (2D), {sorted(ENVS_3D)} (3D)"
 

@@ -12,7 +12,9 @@ encoder is then frozen and used as an observation transform.
 * Table 4 (3D): 3 convs (3,3,3)/2 with 64,64,128 filters, then (5,3,2),
   (5,3,2) and (2,2,2) with stride 1 and 128,128,64 filters: an 80x48x32 field
   -> 64 x 1 x 1 x 1. The stride-1 kernels are proportional to the domain shape
-  (80:48:32 = 5:3:2), so an anisotropic domain still maps to one cell.
+  (80:48:32 = 5:3:2), so an anisotropic domain still maps to one cell. A
+  smaller grid (the 3D envs observe 20x12x8) keeps fewer stride-2 layers and
+  one stride-1 layer spanning what is left (:meth:`VelocityAEConfig.table4`).
 
 Strided layers pad by (k - 1) // 2 per dim, stride-1 layers not at all; the
 feature is the flattened last map (64 when it is a single cell). The config is
@@ -97,15 +99,36 @@ class VelocityAEConfig:
 
     @classmethod
     def table4(cls, grid: Sequence[int] = (80, 48, 32), in_channels: int = 3) -> "VelocityAEConfig":
-        """Table 4 for a 3D grid (default 80x48x32, the paper's 5:3:2 domain)."""
+        """Table 4 for a 3D grid (default 80x48x32, the paper's 5:3:2 domain).
+
+        At 80x48x32 (any grid whose three stride-2 layers leave 10x6x4) the paper's
+        six layers exactly. Any other grid keeps the stride-2 (3, 3, 3) layers (at most
+        three) while each leaves a map at least 2 cells on every side, then ends with
+        one stride-1 layer whose kernel is the whole remaining map (the three stride-1
+        layers of Table 4 together span 10x6x4 the same way): the 20x12x8
+        observation grid of the 3D envs gives two stride-2 layers to 5x3x2 and then
+        Table 4's own (5, 3, 2) kernel, 64 features either way.
+        """
         grid = tuple(int(g) for g in grid)
-        if len(grid) != 3:
-            raise ValueError(f"table4 is the 3D encoder: grid must be (D, H, W); got {grid}")
-        aniso = tuple(max(1, round(5 * g / max(grid))) for g in grid)  # (5, 3, 2) for 80x48x32
-        kernels = ((3, 3, 3), (3, 3, 3), (3, 3, 3), aniso, aniso, (2, 2, 2))
-        strides = ((2, 2, 2),) * 3 + ((1, 1, 1),) * 3
-        return cls(grid=grid, in_channels=in_channels, kernels=kernels, strides=strides,
-                   filters=(64, 64, 128, 128, 128, 64))
+        if len(grid) != 3 or min(grid) < 1:
+            raise ValueError(f"table4 is the 3D encoder: grid must be (D, H, W) positive ints; got {grid}")
+        maps = [grid]
+        while len(maps) <= 3:
+            nxt = tuple((n + 2 * 1 - 3) // 2 + 1 for n in maps[-1])
+            if min(nxt) < 2:
+                break
+            maps.append(nxt)
+        n_strided = len(maps) - 1
+        if maps[-1] == (10, 6, 4):  # the paper's stack
+            aniso = (5, 3, 2)
+            kernels = ((3, 3, 3),) * 3 + (aniso, aniso, (2, 2, 2))
+            strides = ((2, 2, 2),) * 3 + ((1, 1, 1),) * 3
+            filters = (64, 64, 128, 128, 128, 64)
+        else:
+            kernels = ((3, 3, 3),) * n_strided + (maps[-1],)
+            strides = ((2, 2, 2),) * n_strided + ((1, 1, 1),)
+            filters = (64, 64, 128)[:n_strided] + (64,)
+        return cls(grid=grid, in_channels=in_channels, kernels=kernels, strides=strides, filters=filters)
 
     def padding(self, i: int) -> tuple[int, ...]:
         return tuple((k - 1) // 2 if s > 1 else 0 for k, s in zip(self.kernels[i], self.strides[i]))

@@ -19,8 +19,9 @@ import torch
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
-from ..envs import DEFAULT_BALL_KEYS, ScriptedScoopPolicy, make_env as make_benchmark_env
+from ..envs import DEFAULT_BALL_KEYS, ENVS_3D, ScriptedScoopPolicy, make_env as make_benchmark_env
 from ..envs.scripted import TARGET_CHOICE_KEY
+from ..envs.scripted3d import SCRIPTED_3D
 from ..modules import VelocityAEConfig, VelocityAutoencoder, load_autoencoder, save_autoencoder
 from ..modules.prefill import PrefillPolicy, ZeroAction, noisy_policy
 from ..modules.pretrain import pretrain_autoencoder
@@ -52,20 +53,25 @@ def make_base_env(env_cfg: Mapping | EnvConfig, batch_size: int, seed: int | Non
     return make_benchmark_env(env.name, batch_size=batch_size, seed=seed, **options)
 
 
-def evaluation_env_config(env_cfg: Mapping, ranges: str = "train") -> dict:
-    """The env config the final evaluation draws its unseen simulators from.
+def evaluation_env_config(env_cfg: Mapping, ranges: str = "train", options: Mapping | None = None) -> dict:
+    """The env config the final evaluation (and the checks) draw their unseen simulators from.
 
     ``ranges="train"``: the training distribution itself. ``ranges="paper"``: the
     env config's own ranges without its ``fixed`` parameters, so a controller trained
     on one fixed simulator (``experiment=sac_fixed``) is evaluated on the randomised
     simulators the other methods meet, with the env's density draw (``density_per``
-    and its ranges stay as the env config gives them).
+    and its ranges stay as the env config gives them). ``options``
+    (``evaluation.options``) replace entries of the env's ``options``, e.g.
+    ``{"cuboid_enabled": False}``: Balance3D tested without the region's faces, as the paper does.
     """
     if ranges not in EVALUATION_RANGES:
         raise ValueError(f"evaluation.ranges must be one of {EVALUATION_RANGES}; got {ranges!r}")
     env_cfg = as_plain(parse(EnvConfig, env_cfg, "env"))  # new containers: the caller may change them freely
     if ranges == "paper":
         env_cfg["distribution"] = {**env_cfg.get("distribution", {}), "fixed": {}}
+    if options:
+        env_cfg["options"] = {**env_cfg.get("options", {}), **dict(options)}
+        as_plain(parse(EnvConfig, env_cfg, "evaluation env"))  # an unknown option is named here
     return env_cfg
 
 
@@ -78,7 +84,9 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
 
     Observations the agent reads: ``velocity_features`` (the frozen encoder's
     features; the raw field is dropped), ``spoon``, ``balls``, ``task``
-    (good balls first when ``task_representation``). ``is_init`` marks each
+    (good balls first when ``task_representation``); in 3D ``spouts``,
+    ``balls`` and the benchmark's task entries (``algo.agent.obs_keys`` of its
+    config), with the same encoding (Table 4's encoder). ``is_init`` marks each
     episode's first step, where :class:`~torchrl_fluid.modules.AdaptivePolicy`
     starts a fresh context (every episode is a new simulator).
 
@@ -88,14 +96,18 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
     ``simulator_set`` (``train.simulator_set``): each episode's simulator is
     one of that many drawn once with ``seed`` (the paper's 20), not a fresh draw.
     """
-    base = make_base_env(env_cfg, batch_size, seed, **overrides)
+    env = parse(EnvConfig, env_cfg, "env")
+    if task_representation and env.three_d:
+        raise ValueError(f"the task representation orders the scooping tasks' good balls first; {env.name} has no "
+                         "such labels: set algo.task_representation=false")
+    base = make_base_env(env, batch_size, seed, **overrides)
     base.use_simulator_set(simulator_set, seed=0 if seed is None else seed)
     encoder = encoder_path if isinstance(encoder_path, VelocityAutoencoder) else str(encoder_path)
     transforms = [VelocityEncoding(encoder, drop_input=True)]
     if task_representation:
         transforms.append(TaskReorder(REORDER_KEYS))
     transforms.append(InitTracker())
-    residual = residual_transform(parse(EnvConfig, env_cfg, "env").residual, base)
+    residual = residual_transform(env.residual, base)
     if residual is not None:
         transforms.append(residual)
     return TransformedEnv(base, Compose(*transforms))
@@ -160,6 +172,8 @@ def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Pat
     carries of fields it has not seen.
     """
     cfg = parse(EncoderConfig, encoder_cfg, "encoder")
+    if cfg.mirror and parse(EnvConfig, env_cfg, "env").three_d:
+        raise ValueError("encoder.mirror mirrors 2D fields left to right; set encoder.mirror=false for a 3D env")
     env = make_base_env(env_cfg, cfg.env_batch_size, seed)
     gen = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))
@@ -167,7 +181,8 @@ def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Pat
     env.set_seed(int(seed) + HELD_OUT_SEED_OFFSET)  # unseen simulators for the held-out fields
     held_out = env_velocity_fields(env, max(8, cfg.num_fields // 10), episode_steps=cfg.episode_steps)
     env.close()
-    arch = replace(VelocityAEConfig.table3(env.obs_grid), negative_slope=cfg.negative_slope)
+    table = VelocityAEConfig.table4 if len(env.obs_grid) == 3 else VelocityAEConfig.table3
+    arch = replace(table(env.obs_grid), negative_slope=cfg.negative_slope)
     model, history = pretrain_autoencoder(fields, arch, epochs=cfg.epochs, lr=cfg.lr, generator=gen,
                                           val_fields=held_out, lr_milestones=tuple(cfg.lr_milestones),
                                           mirror=cfg.mirror)
@@ -198,7 +213,7 @@ def resolve_encoder(encoder_cfg: Mapping, env_cfg: Mapping, run_dir: str | Path,
             log.info("encoder: held-out MSE %.4g (zero-field %.4g): explains %.2f of unseen simulators' fields",
                      history.get("val_loss", float("nan")), history.get("val_zero_baseline", float("nan")),
                      history.get("val_explained", float("nan")))
-    grid = tuple(env.obs_grid or (128, 128))
+    grid = env.observation_grid()
     model_grid = tuple(load_autoencoder(path).config.grid)
     if model_grid != grid:
         raise ValueError(f"the encoder at {path} maps a {model_grid} field but the env observes {grid}; "
@@ -379,7 +394,8 @@ def make_behaviour_policy(prefill_cfg: Mapping, env, policy, prefill_frames: int
 
 
 def make_scripted_policy(env):
-    """The scripted baseline (privileged: reads ball radii, spoon shape and pool box from ``sim_params``).
+    """The benchmark's scripted baseline: the scripted scoop (privileged: reads ball radii, spoon shape and
+    pool box from ``sim_params``), or the 3D benchmark's controller of :mod:`torchrl_fluid.envs.scripted3d`.
 
     ``env`` must take absolute actions: on a residual env (``env.residual``)
     the scripted action would be added to the scripted action.
@@ -388,6 +404,9 @@ def make_scripted_policy(env):
         raise ValueError("the scripted baseline needs an env without env.residual (its actions are absolute; a "
                          "residual env already adds the scripted action): build one with residual=None")
     base = env.base_env if hasattr(env, "base_env") else env
+    name = type(base).__name__
+    if name in ENVS_3D:
+        return SCRIPTED_3D[name].from_env(base)
     return ScriptedScoopPolicy.from_env(base)
 
 

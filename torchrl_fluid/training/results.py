@@ -7,7 +7,7 @@
 
     {
       "schema": 1,
-      "kind": "training" | "evaluation",   # recipes/scoop.py | recipes/evaluate.py
+      "kind": "training" | "evaluation",   # recipes/train.py | recipes/evaluate.py
       "run_dir": "<the run folder>",
       "results": [                         # one per evaluated method (and setting), in order
         {"label", "metric", "mean", "std_over_simulators", "stderr", "num_simulators", "trials",

@@ -1,6 +1,6 @@
 """The whole config of each recipe (``configs/<recipe>.yaml`` after hydra's composition), typed and checked.
 
-A recipe's first line is ``config = parse(ScoopConfig, cfg)`` (or its own
+A recipe's first line is ``config = parse(TrainRecipeConfig, cfg)`` (or its own
 schema): every value of the composed config is checked there, before a
 simulator, a network or a file is made, and all problems are reported at
 once (:class:`~.schema.ConfigError`, a ValueError).
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ...envs import valid_options
 from ...evaluation.protocol import PROTOCOLS
 from .schema import option, section
 from .sections import (AlgoConfig, BufferConfig, CollectorConfig, EncoderConfig, EnvConfig, EvaluationConfig,
@@ -17,8 +18,8 @@ from .sections import (AlgoConfig, BufferConfig, CollectorConfig, EncoderConfig,
 
 
 @frozen
-class ScoopConfig:
-    """``recipes/scoop.py`` (``configs/scoop.yaml`` and ``configs/targeted_scoop.yaml``): train, then evaluate."""
+class TrainRecipeConfig:
+    """``recipes/train.py`` (``configs/scoop.yaml`` and ``configs/targeted_scoop.yaml``): train, then evaluate."""
 
     env: EnvConfig
     algo: AlgoConfig = section(AlgoConfig)
@@ -47,6 +48,18 @@ class ScoopConfig:
         if steps is not None and context is not None and context > steps:
             yield (f"algo.agent.context_length must be <= env.max_steps={steps} (it counts an episode's first "
                    f"tuples); got {context}")
+        if self.env.three_d:
+            if self.algo.task_representation:
+                yield (f"algo.task_representation orders the scooping tasks' good balls first; {self.env.name} has "
+                       "no such labels: set algo.task_representation=false")
+            if self.buffer.her:
+                yield (f"buffer.her relabels the scooping tasks' ball labels; for {self.env.name} use "
+                       "buffer=trajectory (buffer.her=false)")
+        if self.evaluation.options:
+            valid = set(valid_options(self.env.name))
+            unknown = sorted(set(self.evaluation.options) - valid)
+            if unknown:
+                yield f"evaluation.options has unknown options {unknown} for {self.env.name}; valid: {sorted(valid)}"
         for i, setting in enumerate(self.evaluation.transfer):
             why = self.env.override_problem(setting)
             if not why and "env" in setting:  # the trained controller observes its own number of balls

@@ -11,7 +11,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from ...envs import ENVS_2D, SimulatorDistribution
+from ...envs import ENVS, ENVS_3D, SimulatorDistribution, SimulatorDistribution3D, valid_options
+from ...sim import DEFAULT_OBSERVATION_GRID, DEFAULT_OBSERVATION_GRID_3D
 from ...envs.scripted import CHOICE_MODES
 from ...evaluation.protocol import PROTOCOLS
 from ..logger import BACKENDS, WANDB_MODES
@@ -25,6 +26,8 @@ EVALUATION_RANGES = ("train", "paper")
 TAICHI_ARCHS = ("cpu", "cuda", "gpu", "vulkan", "metal")
 #: the benchmark options only one of the benchmarks takes
 BENCHMARK_OPTIONS = {"Scoop2D": ("num_balls",), "TargetedScoop2D": ("num_bad", "num_good")}
+#: the env keys of the 2D benchmarks only (the 3D ones pass simulator options as options.sim_kwargs)
+OPTIONS_2D = ("residual", "solver_kwargs")
 
 Key = str | tuple[str, ...]  # a tensordict key: "spoon" or ["next", "spoon"]
 
@@ -34,10 +37,11 @@ def frozen(cls):
     return dataclass(frozen=True, kw_only=True)(cls)
 
 
-def distribution_problem(distribution: Mapping) -> str:
-    """'' when ``distribution`` is a valid :class:`SimulatorDistribution` config, else what is wrong."""
+def distribution_problem(distribution: Mapping, three_d: bool = False) -> str:
+    """'' when ``distribution`` is a valid :class:`SimulatorDistribution` config (``three_d``:
+    :class:`SimulatorDistribution3D`), else what is wrong."""
     try:
-        SimulatorDistribution.from_config(distribution)
+        (SimulatorDistribution3D if three_d else SimulatorDistribution).from_config(distribution)
     except (ValueError, TypeError) as exc:
         return str(exc)
     return ""
@@ -65,27 +69,57 @@ class ResidualConfig:
 class EnvConfig:
     """``env``: the benchmark and its options; a null option is the benchmark's default.
 
-    ``distribution`` is checked as :class:`~torchrl_fluid.envs.SimulatorDistribution` checks it.
+    ``distribution`` is checked as :class:`~torchrl_fluid.envs.SimulatorDistribution` (2D) or
+    :class:`~torchrl_fluid.envs.SimulatorDistribution3D` checks it; ``options`` holds any further
+    :func:`torchrl_fluid.make_env` option of the benchmark (Balance3D's ``cuboid_enabled``,
+    Juggle3D's ``keep_steps``, MusicPlayer3D's ``melodies``, a 3D env's ``sim_kwargs``, ...).
     """
 
-    name: str = option(choices=tuple(ENVS_2D))  # the recipes train the 2D benchmarks
+    name: str = option(choices=tuple(ENVS))
     max_steps: int | None = option(None, ge=1)
-    obs_grid: tuple[int, int] | None = option(None, ge=4)
+    obs_grid: tuple[int, ...] | None = option(None, ge=2)
     num_balls: int | None = option(None, ge=1, le=16)
     num_bad: int | None = option(None, ge=0, le=14)
     num_good: int | None = option(None, ge=1, le=4)
     distribution: dict = option({})
     residual: ResidualConfig | None = None
     solver_kwargs: dict | None = None
+    options: dict = option({})
+
+    @property
+    def three_d(self) -> bool:
+        return self.name in ENVS_3D
+
+    def observation_grid(self) -> tuple[int, ...]:
+        """The ``velocity`` observation's grid: ``obs_grid``, or the benchmark's default."""
+        return tuple(self.obs_grid) if self.obs_grid is not None else self._default_grid()
 
     def checks(self, at):
         for name, keys in BENCHMARK_OPTIONS.items():
             for key in keys:
                 if name != self.name and getattr(self, key) is not None:
                     yield f"{at(key)} is an option of {name}, not of {self.name}; got {getattr(self, key)!r}"
-        why = distribution_problem(self.distribution)
+        if self.three_d:
+            for key in OPTIONS_2D:
+                if getattr(self, key) is not None:
+                    yield (f"{at(key)} is an option of the 2D benchmarks, not of {self.name} (null it; simulator "
+                           f"options of a 3D env go in {at('options')}.sim_kwargs); got {getattr(self, key)!r}")
+        if self.obs_grid is not None:
+            dims, low = (3, 2) if self.three_d else (2, 4)
+            if len(self.obs_grid) != dims or min(self.obs_grid) < low:
+                yield (f"{at('obs_grid')} must be {dims} ints >= {low} for {self.name} "
+                       f"(default {list(self._default_grid())}); "
+                       f"got {list(self.obs_grid)}")
+        valid = set(valid_options(self.name)) - set(_OWN_KEYS)
+        unknown = sorted(set(self.options) - valid)
+        if unknown:
+            yield f"{at('options')} has unknown options {unknown} for {self.name}; valid: {sorted(valid)}"
+        why = distribution_problem(self.distribution, self.three_d)
         if why:
             yield f"{at('distribution')} is invalid: {why}"
+
+    def _default_grid(self) -> tuple[int, ...]:
+        return tuple(DEFAULT_OBSERVATION_GRID_3D if self.three_d else DEFAULT_OBSERVATION_GRID)
 
     def benchmark_options(self) -> dict:
         """The options of :func:`torchrl_fluid.make_env` (given ones only; ``name`` and ``residual`` are not)."""
@@ -94,7 +128,7 @@ class EnvConfig:
         distribution = {k: v for k, v in self.distribution.items() if v is not None}  # null: the default
         if distribution:
             out["distribution"] = distribution
-        return out
+        return out | dict(self.options)
 
     def override_problem(self, overrides: Mapping) -> str:
         """'' when this env with ``overrides`` (a transfer setting) is valid, else why not.
@@ -110,7 +144,11 @@ class EnvConfig:
         for key, value in env.items():
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 return f"env.{key} must be an int >= 0; got {value!r}"
-        return distribution_problem({**self.distribution, **distribution})
+        return distribution_problem({**self.distribution, **distribution}, self.three_d)
+
+
+#: The env config's own keys, which ``options`` must not repeat.
+_OWN_KEYS = ("max_steps", "obs_grid", "num_balls", "num_bad", "num_good", "distribution", "solver_kwargs")
 
 
 #: The env options a transfer setting may change beside the distribution (``{env: {num_bad: 6}}``).
@@ -276,6 +314,7 @@ class EvaluationConfig:
     protocol: str = option("continual", choices=PROTOCOLS)
     scripted: bool = True
     ranges: str = option("train", choices=EVALUATION_RANGES)
+    options: dict = option({})  # make_env options of the evaluation envs over env.options (cuboid_enabled: false)
     transfer: tuple[dict, ...] = ()
 
 

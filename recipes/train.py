@@ -1,11 +1,15 @@
-"""Train the paper's controller on solid scooping (5.1, Table 6) or targeted scooping (5.2, Table 7), then evaluate it.
+"""Train the paper's controller on a benchmark, then evaluate it; the config names the benchmark.
 
-    python recipes/scoop.py                                  # the CPU default (configs/scoop.yaml)
-    python recipes/scoop.py experiment=sac_random            # a Table 6 baseline
-    python recipes/scoop.py logger.mode=online taichi.arch=cuda train.env_batch_size=32
-    python recipes/scoop.py hydra.run.dir=runs/scoop/my_run  # run again: resumes from its checkpoint
-    python recipes/scoop.py --config-name targeted_scoop     # targeted scooping: task representation + HER
-    python recipes/scoop.py --config-name targeted_scoop experiment=no_her   # Figure 9 ablations
+    python recipes/train.py                                  # solid scooping (5.1, Table 6): configs/scoop.yaml
+    python recipes/train.py experiment=sac_random            # a Table 6 baseline
+    python recipes/train.py logger.mode=online taichi.arch=cuda train.env_batch_size=32
+    python recipes/train.py hydra.run.dir=runs/scoop/my_run  # run again: resumes from its checkpoint
+    python recipes/train.py --config-name targeted_scoop     # targeted scooping (5.2): task representation + HER
+    python recipes/train.py --config-name targeted_scoop experiment=no_her   # Figure 9 ablations
+    python recipes/train.py --config-name balance3d          # 3D balancing (5.3, Table 8), meta-RL
+    python recipes/train.py --config-name balance3d experiment=sac_fixed3d   # Table 8's SAC baseline
+    python recipes/train.py --config-name juggle3d           # 3D juggling (5.4): swaps completed
+    python recipes/train.py --config-name music_player3d     # the music player (5.5): hit rate
 
 Reads top to bottom: the config checked whole (every value, before anything is
 built), runtime and seeds, logger, velocity encoder, env, agent,
@@ -15,8 +19,10 @@ validation simulators (keeping the best), checkpoint), then
 the final evaluation protocol on unseen test simulators
 beside the scripted baseline, a video and the training curves. Everything it
 composes lives in :mod:`torchrl_fluid`; copy this file to change the loop.
-``configs/targeted_scoop.yaml`` changes only the env (TargetedScoop2D, success
-as the metric) and the buffer (trajectory HER).
+The benchmark configs differ only in their sections: ``configs/targeted_scoop.yaml``
+changes the env (TargetedScoop2D, success as the metric) and the buffer (trajectory
+HER); the 3D ones the env, the observations the agent reads and the encoder
+(Table 4's, on the 3D observation grid).
 """
 from __future__ import annotations
 
@@ -39,7 +45,7 @@ from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_confi
                                     make_behaviour_policy, make_buffer, make_collector, make_scripted_policy,
                                     make_training_env, make_updater, plot_curves, remote_weights_in_sync,
                                     resolve_encoder, rng_state, save_checkpoint, set_rng_state, whole_episodes)
-from torchrl_fluid.training.config import ScoopConfig, as_plain, parse
+from torchrl_fluid.training.config import TrainRecipeConfig, as_plain, parse
 from torchrl_fluid.training.results import TrainingRun, printable, write_results
 
 CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor",
@@ -51,14 +57,14 @@ def iteration_seed(seed: int, iteration: int) -> int:
     return int(seed) * 1_000_003 + int(iteration)
 
 
-def eval_env_config(cfg: ScoopConfig) -> dict:
+def eval_env_config(cfg: TrainRecipeConfig) -> dict:
     """The env config the evaluation draws its unseen simulators from (sac_fixed: the env's ranges, unfixed)."""
-    return evaluation_env_config(cfg.env, cfg.evaluation.ranges)
+    return evaluation_env_config(cfg.env, cfg.evaluation.ranges, cfg.evaluation.options)
 
 
 def train(hydra_cfg: DictConfig) -> dict:
     # ---- the whole config, checked before anything is built (a ValueError lists every bad value)
-    cfg = parse(ScoopConfig, hydra_cfg)
+    cfg = parse(TrainRecipeConfig, hydra_cfg)
     plain_cfg = as_plain(cfg)  # for the checkpoints and the logger
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     check_seed = cfg.train.eval_seed  # the checks' validation simulators (never evaluation.seed's)
