@@ -64,9 +64,11 @@ BAD = [  # (overrides of configs/scoop.yaml, the one problem reported)
     (["resume=maybe"], "resume must be true or false; got 'maybe'"),
     (["seed=-1"], "seed must be >= 0; got -1"),
     (["exp_name=null"], "exp_name must be a string; got None"),
-    (["env.obs_grid=[16]"], "env.obs_grid must be a list of 2, each an int >= 4; got [16]"),
+    (["env.obs_grid=[16]"], "env.obs_grid must be 2 ints >= 4 for Scoop2D (default [128, 128]); got [16]"),
+    (["env.obs_grid=[1,16]"], "env.obs_grid[0] must be >= 2; got 1"),
     (["env.max_steps=0"], "env.max_steps must be >= 1; got 0"),
-    (["env.name=Pour2D"], "env.name must be one of ('Scoop2D', 'TargetedScoop2D'); got 'Pour2D'"),
+    (["env.name=Pour2D"], "env.name must be one of ('Scoop2D', 'TargetedScoop2D', 'Balance3D', 'Juggle3D', "
+                          "'MusicPlayer3D'); got 'Pour2D'"),
     (["+env.num_bad=3"], "env.num_bad is an option of TargetedScoop2D, not of Scoop2D; got 3"),
     (["env.distribution.resolutions=[3]"], "env.distribution is invalid: resolutions must be ints in [32, 1024]"),
     (["env.residual.scale=0"], "env.residual.scale must be > 0; got 0"),
@@ -89,6 +91,33 @@ BAD = [  # (overrides of configs/scoop.yaml, the one problem reported)
 def test_a_bad_value_names_the_key_what_is_valid_and_what_it_got(overrides, message):
     found = problems(overrides)
     assert len(found) == 1 and found[0].startswith(message), found
+
+
+BAD_3D = [  # (overrides of configs/balance3d.yaml, the one problem reported)
+    (["algo.task_representation=true"], "algo.task_representation orders the scooping tasks' good balls first; "
+                                        "Balance3D has no such labels: set algo.task_representation=false"),
+    (["buffer=her"], "buffer.her relabels the scooping tasks' ball labels; for Balance3D use buffer=trajectory"),
+    (["encoder.mirror=true"], "encoder.mirror flips 2D fields left to right; set encoder.mirror=false for Balance3D"),
+    (["env.obs_grid=[20,12]"], "env.obs_grid must be 3 ints >= 2 for Balance3D (default [20, 12, 8]); got [20, 12]"),
+    (["env.residual={scale: 0.1}"], "env.residual is an option of the 2D benchmarks, not of Balance3D"),
+    (["+env.options.keep_steps=5"], "env.options has unknown options ['keep_steps'] for Balance3D; valid: ['cuboid', "),
+    (["+evaluation.options.melodies=[twinkle]"], "evaluation.options has unknown options ['melodies'] for Balance3D"),
+    (["env.distribution.resolutions=[81]"], "env.distribution is invalid: "),
+    (["evaluation.transfer=[{solvers: [sph]}]"], "evaluation.transfer[0] is not a valid distribution override: "
+                                                 "unknown 3D simulator-distribution keys ['solvers']"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", BAD_3D, ids=[" ".join(o) for o, _ in BAD_3D])
+def test_a_bad_3d_value_is_named_before_anything_is_built(overrides, message):
+    found = problems(overrides, config_name="balance3d")
+    assert len(found) == 1 and found[0].startswith(message), found
+
+
+def test_the_3d_encoder_pretraining_refuses_mirroring():
+    found = problems(["env=balance3d", "encoder.mirror=true"], config_name="pretrain_encoder",
+                     schema=PretrainEncoderConfig)
+    assert found == ["encoder.mirror flips 2D fields left to right; set encoder.mirror=false for Balance3D"]
 
 
 def test_an_unknown_key_in_an_experiment_preset_is_named(tmp_path):

@@ -22,7 +22,12 @@ def options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONFIGS / group).glob("*.yaml"))
 
 
-EXPERIMENTS = [None, *options("experiment")]
+#: the presets of the 3D configs (3D sizes, 3D simulator parameters) apart from those of the 2D ones
+EXPERIMENTS_3D_ONLY = ["sac_fixed3d", "tiny3d"]
+EXPERIMENTS = [None, *(x for x in options("experiment") if x not in EXPERIMENTS_3D_ONLY)]
+EXPERIMENTS_3D = [None, "sac_random", "no_her", "no_task_repr", *EXPERIMENTS_3D_ONLY]
+ENVS_2D = ["scoop2d", "targeted_scoop2d", "targeted_scoop2d_paper_density"]
+CONFIGS_3D = {"balance3d": "Balance3D", "juggle3d": "Juggle3D", "music_player3d": "MusicPlayer3D"}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -32,7 +37,8 @@ def hydra_dir():
 
 
 def test_groups_exist():
-    assert options("env") == ["scoop2d", "targeted_scoop2d", "targeted_scoop2d_paper_density"]
+    assert options("env") == sorted([*ENVS_2D, *CONFIGS_3D])
+    assert options("benchmark") == sorted(["common3d", *CONFIGS_3D])
     assert options("algo") == ["meta_sac", "sac"]
     assert set(options("experiment")) >= {"demo", "tiny", "sac_random", "sac_fixed", "no_her", "no_task_repr"}
     assert set(options("collector")) == {"single", "multi", "ray"}
@@ -42,7 +48,7 @@ def test_groups_exist():
 def test_every_combination_composes(config_name):
     """All env x algo x buffer x experiment combinations (the groups presets override), then each option of
     the leaf groups (collector, logger, encoder: no preset touches them, so they compose independently)."""
-    core = list(itertools.product(options("env"), options("algo"), options("buffer"), EXPERIMENTS))
+    core = list(itertools.product(ENVS_2D, options("algo"), options("buffer"), EXPERIMENTS))
     runs = [[f"env={e}", f"algo={a}", f"buffer={b}"] + ([f"experiment={x}"] if x else []) for e, a, b, x in core]
     runs += [[f"{g}={o}"] for g in ("collector", "logger", "encoder") for o in options(g)]
     for overrides in runs:
@@ -57,6 +63,39 @@ def test_every_combination_composes(config_name):
                 assert resolved["env"]["name"] == {"scoop2d": "Scoop2D", "targeted_scoop2d": "TargetedScoop2D",
                                                    "targeted_scoop2d_paper_density": "TargetedScoop2D"}[option]
     assert len(core) == 3 * 2 * 2 * len(EXPERIMENTS)
+
+
+@pytest.mark.parametrize("config_name", sorted(CONFIGS_3D))
+def test_every_3d_combination_composes(config_name):
+    """Each 3D config with each algo and each preset that applies to it: its benchmark, Table 4's grid, no
+    task representation, experiments last (over the benchmark's own sections)."""
+    for algo, experiment in itertools.product(options("algo"), EXPERIMENTS_3D):
+        overrides = [f"algo={algo}"] + ([f"experiment={experiment}"] if experiment else [])
+        cfg = parse(TrainRecipeConfig, compose(config_name=config_name, overrides=overrides))
+        assert cfg.env.name == CONFIGS_3D[config_name] and cfg.exp_name == config_name
+        assert len(cfg.env.obs_grid) == 3 and not cfg.algo.task_representation and cfg.env.residual is None
+        assert cfg.algo.use_context == (algo == "meta_sac")  # a command-line algo wins over a preset's
+        if experiment == "tiny3d":  # the preset wins over the benchmark's own sizes
+            assert cfg.env.distribution["resolutions"] == [40] and cfg.evaluation.transfer == ()
+            assert cfg.train.total_frames == 160
+        if experiment == "sac_fixed3d":
+            assert cfg.env.distribution["resolutions"] == [80] and cfg.evaluation.ranges == "paper"
+
+
+def test_balance3d_config_is_table8s_protocol():
+    """Meta-RL on 80-120 cells, the SAC baseline on one simulator at 80, both tested at 80, 120 and 160
+    without the cuboid's faces; juggling and music keep their own evaluation options."""
+    meta = parse(TrainRecipeConfig, compose(config_name="balance3d"))
+    sac = parse(TrainRecipeConfig, compose(config_name="balance3d", overrides=["experiment=sac_fixed3d"]))
+    assert meta.env.distribution["resolutions"] == [80, 100, 120] and meta.env.options == {"cuboid_enabled": True}
+    assert meta.evaluation.transfer == sac.evaluation.transfer == (
+        {"resolutions": [80]}, {"resolutions": [120]}, {"resolutions": [160]})
+    assert meta.evaluation.options == sac.evaluation.options == {"cuboid_enabled": False}
+    assert sac.env.distribution["fixed"] and not sac.algo.use_context
+    assert evaluation_env_config(sac.env, sac.evaluation.ranges, sac.evaluation.options)["distribution"]["fixed"] == {}
+    music = parse(TrainRecipeConfig, compose(config_name="music_player3d"))
+    assert music.evaluation.options == {"melodies": ["c_major_scale", "frere_jacques", "ode_to_joy", "twinkle"]}
+    assert parse(TrainRecipeConfig, compose(config_name="juggle3d")).evaluation.options == {}
 
 
 @pytest.mark.parametrize("config_name", ["pretrain_encoder", "evaluate", "render"])

@@ -29,6 +29,7 @@ from ..transforms import ResidualAction, TaskReorder, VelocityEncoding
 from .agent import DEFAULT_OBS_KEYS, MetaSACAgent, make_meta_sac
 from .config import (EVALUATION_RANGES, BufferConfig, CollectorConfig, EncoderConfig, EnvConfig, PrefillConfig,
                      ResidualConfig, as_plain, demonstration_problem, parse, to_plain)
+from .config.recipes import mirror_problem
 from .updates import MetaSACUpdater
 from .velocity_fields import env_velocity_fields
 
@@ -172,8 +173,9 @@ def pretrain_encoder(env_cfg: Mapping, encoder_cfg: Mapping, out_path: str | Pat
     carries of fields it has not seen.
     """
     cfg = parse(EncoderConfig, encoder_cfg, "encoder")
-    if cfg.mirror and parse(EnvConfig, env_cfg, "env").three_d:
-        raise ValueError("encoder.mirror mirrors 2D fields left to right; set encoder.mirror=false for a 3D env")
+    why = mirror_problem(parse(EnvConfig, env_cfg, "env"), cfg)
+    if why:
+        raise ValueError(why)
     env = make_base_env(env_cfg, cfg.env_batch_size, seed)
     gen = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))

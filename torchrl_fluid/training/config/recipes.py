@@ -55,6 +55,9 @@ class TrainRecipeConfig:
             if self.buffer.her:
                 yield (f"buffer.her relabels the scooping tasks' ball labels; for {self.env.name} use "
                        "buffer=trajectory (buffer.her=false)")
+        why = mirror_problem(self.env, self.encoder)
+        if why:
+            yield why
         if self.evaluation.options:
             valid = set(valid_options(self.env.name))
             unknown = sorted(set(self.evaluation.options) - valid)
@@ -138,6 +141,18 @@ class PretrainEncoderConfig:
     seed: int = option(0, ge=0)
     out: str = "velocity_encoder.pt"
     taichi: TaichiConfig = section(TaichiConfig)
+
+    def checks(self, at):
+        why = mirror_problem(self.env, self.encoder)
+        if why:
+            yield why
+
+
+def mirror_problem(env: EnvConfig, encoder: EncoderConfig) -> str:
+    """'' unless ``encoder.mirror`` is asked for a 3D env (mirroring flips 2D fields left to right), else why."""
+    if encoder.mirror and env.three_d:
+        return f"encoder.mirror flips 2D fields left to right; set encoder.mirror=false for {env.name}"
+    return ""
 
 
 @frozen
