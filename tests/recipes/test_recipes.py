@@ -1,4 +1,4 @@
-"""Each recipe runs end to end in a subprocess with tiny overrides: logs, a checkpoint, results, a video.
+"""Each recipe runs end to end with tiny overrides: logs, a checkpoint, results, a video.
 
 The module-scoped fixtures run each recipe once and return what it left (no
 checks in them); the tests below each check one output, so one failure does
@@ -9,56 +9,15 @@ resume, evaluate and render tests.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[2]
+from .running import Run, run_recipe, run_recipe_subprocess, scalars, steps
+
 TINY = ["experiment=tiny", "torch_threads=1"]
 ENV_TINY = ["env.obs_grid=[16,16]", "env.distribution.resolutions=[64]"]
-
-
-@dataclass
-class Run:
-    """What one recipe subprocess left: its exit status, its output and its run folder."""
-
-    name: str
-    run_dir: Path
-    returncode: int
-    stdout: str
-    stderr: str
-
-    def summary(self) -> dict:
-        """The JSON line the recipe printed last; fails the calling test, with the recipe's output, if it failed."""
-        assert self.returncode == 0, f"{self.name} failed ({self.returncode}):\n{self.stdout[-3000:]}\n{self.stderr[-3000:]}"
-        lines = [line for line in self.stdout.splitlines() if line.startswith("{")]
-        assert lines, f"{self.name} printed no JSON summary:\n{self.stdout[-2000:]}"
-        return json.loads(lines[-1])
-
-
-def run_recipe(name: str, run_dir: Path, *overrides: str, config_name: str | None = None, timeout: int = 600) -> Run:
-    """Run recipes/<name>.py (with ``--config-name``) in a fresh interpreter; return what it left."""
-    cmd = [sys.executable, str(ROOT / "recipes" / f"{name}.py"), *(["--config-name", config_name] if config_name else []),
-           f"hydra.run.dir={run_dir}", *overrides]
-    env = {**os.environ, "WANDB_SILENT": "true", "WANDB_MODE": "offline", "PYTHONPATH": str(ROOT)}
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run(cmd, cwd=run_dir.parent, env=env, capture_output=True, text=True, timeout=timeout)
-    return Run(name, run_dir, proc.returncode, proc.stdout, proc.stderr)
-
-
-def scalars(run_dir: Path, name: str) -> list[tuple[int, float]]:
-    path = run_dir / "csv" / "scalars" / f"{name}.csv"
-    assert path.is_file(), f"no CSV log {path}"
-    return [(int(a), float(b)) for a, b in (line.split(",") for line in path.read_text().splitlines() if line)]
-
-
-def steps(run_dir: Path, name: str) -> list[int]:
-    return [s for s, _ in scalars(run_dir, name)]
 
 
 @pytest.fixture(scope="module")
@@ -325,8 +284,8 @@ def test_render_recipe_adapts_then_records_at_a_higher_resolution(work, full_run
 
 # ------------------------------------------------------------------ a bad config
 def test_a_bad_config_stops_the_recipe_before_anything_is_built(work):
-    run = run_recipe("train", work / "bad", *TINY, "algo.agent.lr=-1", "train.num_trajectories=-4",
-                     "+train.totl_frames=5", "collector.kind=threads", timeout=300)
+    run = run_recipe_subprocess("train", work / "bad", *TINY, "algo.agent.lr=-1", "train.num_trajectories=-4",
+                                "+train.totl_frames=5", "collector.kind=threads", timeout=300)
     assert run.returncode != 0
     for message in ("4 config problems", "algo.agent.lr must be > 0; got -1",
                     "train.num_trajectories must be >= 1; got -4", "train has unknown keys ['totl_frames']",

@@ -16,7 +16,8 @@ import pytest
 import torch
 from tensordict.nn import TensorDictModule
 
-from tests.recipes.test_recipes import ENV_TINY, TINY, run_recipe, scalars
+from tests.recipes.running import run_recipe_subprocess as run_recipe, scalars
+from tests.recipes.test_recipes import ENV_TINY, TINY
 from torchrl_fluid.envs.toy import MultiGoalEnv
 from torchrl_fluid.modules import VelocityAEConfig, VelocityAutoencoder, save_autoencoder
 from torchrl_fluid.training import make_collector, remote_weights_in_sync, whole_episodes
