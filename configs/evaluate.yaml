@@ -25,6 +25,7 @@ setting_overrides:         # name -> distribution overrides of the checkpoint's 
   bad6: {env: {num_bad: 6}}
   bad8: {env: {num_bad: 8}}
   bad10: {env: {num_bad: 10}}
+options: null              # make_env options over the evaluated envs' own, e.g. {cuboid_enabled: false} (Balance3D)
 video: true
 progress: true             # print "[evaluate] label: done/total episodes" after each batch
 taichi:

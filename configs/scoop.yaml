@@ -66,6 +66,7 @@ evaluation:                # the final protocol (paper Tables 6/7): unseen simul
   protocol: continual      # continual: a simulator's trials in turn, z carried over (the paper); episode: fresh z each
   scripted: true           # also run the scripted baseline (false in a sweep's other runs)
   ranges: train            # train: the training distribution; paper: the paper's ranges (for sac_fixed)
+  options: null            # make_env options of the evaluation envs over env.options (Balance3D: no cuboid faces)
   transfer: []             # extra settings, e.g. [{resolutions: [512]}, {solvers: [sph]}]
 
 video:

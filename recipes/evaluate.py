@@ -3,6 +3,8 @@
     python recipes/evaluate.py 'checkpoints={meta-RL: runs/scoop/meta_sac/X/best.pt, SAC: runs/scoop/sac_random/Y/best.pt}'
     python recipes/evaluate.py settings=[train] num_simulators=20 trials=3          # scripted baseline only
     python recipes/evaluate.py ... '+setting_overrides.res256={resolutions: [256]}' settings=[train,res256]
+    python recipes/evaluate.py env=balance3d 'checkpoints={meta: runs/balance3d/meta_sac/X/best.pt}' \\
+        '+setting_overrides.res160={resolutions: [160]}' settings=[train,res160] 'options={cuboid_enabled: false}'
 
 For every setting (the training distribution, 512^2, SPH, ...), each method
 runs ``num_simulators`` unseen simulators x ``trials`` episodes; the trained
@@ -48,7 +50,8 @@ def main(hydra_cfg: DictConfig) -> None:
     refuse_other_ball_counts(checkpoints, settings)
     for setting, (dist, env_over) in settings.items():
         for label, path in checkpoints.items():
-            env, agent, _ = load_trained(path, B, distribution=dist, seed=cfg.seed, env_overrides=env_over)
+            env, agent, _ = load_trained(path, B, distribution=dist, seed=cfg.seed, env_overrides=env_over,
+                                         options=cfg.options)
             policy = agent.policy(online=True)
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 results.append(evaluate(env, policy, cfg.num_simulators, cfg.trials, cfg.seed,
@@ -61,6 +64,7 @@ def main(hydra_cfg: DictConfig) -> None:
                 env_cfg = load_checkpoint(next(iter(checkpoints.values())))["config"]["env"]
             env_cfg["distribution"] = {**env_cfg.get("distribution", {}), **dist}
             env_cfg.update(env_over)
+            env_cfg["options"] = {**env_cfg.get("options", {}), **(cfg.options or {})}
             env = make_base_env(env_cfg, B, cfg.seed)
             policy = make_scripted_policy(env)
             results.append(evaluate(env, policy, cfg.num_simulators, cfg.trials, cfg.seed,

@@ -92,7 +92,8 @@ def test_balance3d_config_is_table8s_protocol():
         {"resolutions": [80]}, {"resolutions": [120]}, {"resolutions": [160]})
     assert meta.evaluation.options == sac.evaluation.options == {"cuboid_enabled": False}
     assert sac.env.distribution["fixed"] and not sac.algo.use_context
-    assert evaluation_env_config(sac.env, sac.evaluation.ranges, sac.evaluation.options)["distribution"]["fixed"] == {}
+    tested = evaluation_env_config(sac.env, sac.evaluation.ranges, sac.evaluation.options)
+    assert tested["distribution"]["fixed"] == {} and tested["options"] == {"cuboid_enabled": False}
     music = parse(TrainRecipeConfig, compose(config_name="music_player3d"))
     assert music.evaluation.options == {"melodies": ["c_major_scale", "frere_jacques", "ode_to_joy", "twinkle"]}
     assert parse(TrainRecipeConfig, compose(config_name="juggle3d")).evaluation.options == {}

@@ -433,13 +433,14 @@ def refuse_other_ball_counts(checkpoints: Mapping[str, str], settings: Mapping[s
 
 
 def load_trained(checkpoint, batch_size: int, distribution: Mapping | None = None, seed: int | None = 0,
-                 env_overrides: Mapping | None = None):
+                 env_overrides: Mapping | None = None, options: Mapping | None = None):
     """Rebuild a trained run from its checkpoint: ``(env, agent, config)``.
 
     The env is the run's own (same observation grid, encoder and task
     representation) with ``distribution`` entries replaced, e.g.
     ``{"resolutions": [512]}`` or ``{"solvers": ["sph"]}`` for the transfer
-    settings; the agent carries the trained weights.
+    settings, and ``options`` over its ``env.options`` (``{"cuboid_enabled":
+    False}``: Balance3D as the paper tests it); the agent carries the trained weights.
     """
     from .checkpoint import load_checkpoint
 
@@ -448,6 +449,8 @@ def load_trained(checkpoint, batch_size: int, distribution: Mapping | None = Non
     env_cfg = dict(cfg["env"])
     env_cfg["distribution"] = {**env_cfg.get("distribution", {}), **dict(distribution or {})}
     env_cfg.update(dict(env_overrides or {}))
+    if options:
+        env_cfg["options"] = {**env_cfg.get("options", {}), **dict(options)}
     encoder = Path(ckpt["encoder_path"])
     if not encoder.is_file():
         encoder = Path(checkpoint).parent / encoder.name

@@ -58,7 +58,7 @@ class TrainRecipeConfig:
         why = mirror_problem(self.env, self.encoder)
         if why:
             yield why
-        if self.evaluation.options:
+        if self.evaluation.options:  # null: none
             valid = set(valid_options(self.env.name))
             unknown = sorted(set(self.evaluation.options) - valid)
             if unknown:
@@ -85,11 +85,16 @@ class EvaluateConfig:
     protocol: str = option("continual", choices=PROTOCOLS)
     settings: tuple[str, ...] = option(nonempty=True)
     setting_overrides: dict[str, dict]
+    options: dict | None = None  # make_env options over the evaluated envs' own (Balance3D: cuboid_enabled: false)
     video: bool = True
     progress: bool = True
     taichi: TaichiConfig = section(TaichiConfig)
 
     def checks(self, at):
+        valid = set(valid_options(self.env.name))
+        unknown = sorted(set(self.options or {}) - valid)
+        if unknown:
+            yield f"options has unknown options {unknown} for {self.env.name}; valid: {sorted(valid)}"
         if not self.checkpoints and not self.scripted:
             yield "nothing to evaluate: give checkpoints={label: path} and/or scripted=true"
         unknown = [s for s in self.settings if s not in self.setting_overrides]

@@ -314,7 +314,7 @@ class EvaluationConfig:
     protocol: str = option("continual", choices=PROTOCOLS)
     scripted: bool = True
     ranges: str = option("train", choices=EVALUATION_RANGES)
-    options: dict = option({})  # make_env options of the evaluation envs over env.options (cuboid_enabled: false)
+    options: dict | None = None  # make_env options of the evaluation envs over env.options (cuboid_enabled: false)
     transfer: tuple[dict, ...] = ()
 
 
