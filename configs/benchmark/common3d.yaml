@@ -3,6 +3,10 @@
 # benchmark of its own): the loop, logger, checkpoints and protocol of configs/scoop.yaml, with the agent's
 # 3D choices and Table 4's encoder on the 3D observation grid. Each benchmark config sets the env,
 # what the agent reads and how it is evaluated.
+defaults:
+  - override /encoder: pretrain3d   # Table 4's encoder on the 3D observation grid
+  - _self_
+
 env:
   residual: null                 # configs/scoop.yaml's residual scripted scoop is 2D only
 algo:
@@ -11,12 +15,6 @@ algo:
     zero_mean_init: false        # no residual controller to start from
     bc_weight: 0.0               # the paper clones nothing
     actor_delay: 0
-encoder:
-  num_fields: 6000               # 3D fields of random-action episodes (20x12x8 x 3 components each)
-  epochs: 20
-  mirror: false                  # (2D only)
-  env_batch_size: 4
-  episode_steps: 100
 train:
   env_batch_size: 4              # scenes per iteration, one 1000-step episode each (4,000 frames)
   total_frames: 400000           # the 2-hour wall limit below stops a CPU run first

@@ -45,6 +45,24 @@ def test_table4_anisotropic_kernels_map_80x48x32_to_64_features():
     assert ae.encode(u).shape == (1, 64) and ae(u).shape == u.shape
 
 
+@pytest.mark.parametrize("grid, kernels, filters", [
+    ((20, 12, 8), [(3, 3, 3), (3, 3, 3), (5, 3, 2)], [64, 64, 64]),            # the 3D envs' observation
+    ((40, 24, 16), [(3, 3, 3)] * 3 + [(5, 3, 2)], [64, 64, 128, 64]),
+    ((8, 6, 4), [(3, 3, 3), (4, 3, 2)], [64, 64]),                             # the recipe tests'
+    ((120, 72, 48), [(3, 3, 3)] * 3 + [(15, 9, 6)], [64, 64, 128, 64]),
+])
+def test_table4_on_other_3d_grids_ends_at_one_cell(grid, kernels, filters):
+    """Stride-2 layers while each leaves >= 2 cells a side, then one stride-1 layer spanning what is left."""
+    ae = VelocityAutoencoder(VelocityAEConfig.table4(grid))
+    convs = _convs(ae.encoder, torch.nn.Conv3d)
+    assert [c.kernel_size for c in convs] == kernels and [c.out_channels for c in convs] == filters
+    assert [c.stride for c in convs] == [(2, 2, 2)] * (len(kernels) - 1) + [(1, 1, 1)]
+    u = torch.randn(2, 3, *grid)
+    assert ae.encode(u).shape == (2, 64) and ae(u).shape == u.shape
+    with pytest.raises(ValueError, match="table4 is the 3D encoder"):
+        VelocityAEConfig.table4((20, 12))
+
+
 def test_smaller_grids_and_bad_shapes():
     cfg = VelocityAEConfig.table3((64, 64))
     assert cfg.feature_dim == 64 and len(cfg.kernels) == 6  # conv_6 dropped: 64 -> 1 in 6 halvings

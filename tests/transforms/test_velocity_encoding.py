@@ -80,3 +80,23 @@ def test_grid_mismatch_is_named():
     env = FieldEnv(grid=(48, 48))
     with pytest.raises(ValueError, match="'velocity' has shape \\(3, 2, 48, 48\\) but the encoder expects"):
         TransformedEnv(env, VelocityEncoding(_encoder())).observation_spec
+
+
+def test_a_3d_env_is_encoded_by_table4s_encoder():
+    """The same transform over Balance3D's (B, 3, X, Y, Z) field: features of each scene's own field, and a 2D
+    encoder on it is refused by name."""
+    from torchrl_fluid.envs import make_env
+
+    torch.manual_seed(0)
+    ae = VelocityAutoencoder(VelocityAEConfig.table4((8, 6, 4)))
+    base = make_env("Balance3D", batch_size=2, seed=0, obs_grid=(8, 6, 4), max_steps=5,
+                    distribution={"resolutions": (40,), "fixed": {"ball_radius": 0.06}})
+    env = TransformedEnv(base, VelocityEncoding(ae))
+    check_env_specs(env, seed=0)
+    roll = env.rollout(3, break_when_any_done=False)
+    assert roll["next", "velocity"].shape == (2, 3, 3, 8, 6, 4) and roll["next", "velocity_features"].shape == (2, 3, 64)
+    with torch.no_grad():
+        assert torch.allclose(roll["next", "velocity_features"], ae.encode(roll["next", "velocity"]), atol=1e-6)
+    assert roll["next", "velocity"].abs().sum() > 0  # the jets move water: the features are of a real field
+    with pytest.raises(ValueError, match=r"'velocity' has shape \(2, 3, 8, 6, 4\) but the encoder expects"):
+        TransformedEnv(base, VelocityEncoding(_encoder())).observation_spec
