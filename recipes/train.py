@@ -221,7 +221,7 @@ def train(hydra_cfg: DictConfig) -> dict:
         print(f"evaluating the controller of iteration {selected} (check {kept['metric']:.3f} on "
               f"{cfg.train.eval_simulators} validation simulators), not the last ({iteration})")
 
-    # ---- final evaluation: the protocol for the agent and the scripted baseline, transfer settings
+    # ---- final evaluation: the protocol for the agent and the scripted baseline, then both at each transfer setting
     ev = cfg.evaluation
     results = [run_protocol(ev.num_simulators, ev.trials, cfg.variant, eval_policy)]
     # the scripted baseline acts in absolute actions, so on an env without env.residual
@@ -238,6 +238,11 @@ def train(hydra_cfg: DictConfig) -> dict:
         tenv = make_training_env(env_cfg, ev.batch_size, cfg.seed, encoder_path, task_repr)
         tag = ",".join(f"{k}={v}" for k, v in setting.items())
         results.append(run_protocol(ev.num_simulators, ev.trials, f"{cfg.variant} [{tag}]", eval_policy, tenv))
+        if ev.scripted:  # the scripted baseline on the setting's same simulators, so the two are paired there too
+            benv = tenv if not cfg.env.residual else make_training_env({**env_cfg, "residual": None}, ev.batch_size,
+                                                                       cfg.seed, encoder_path, task_repr)
+            results.append(run_protocol(ev.num_simulators, ev.trials, f"scripted [{tag}]",
+                                        make_scripted_policy(benv), benv))
     # results.md and results.json; the trained controller is paired with the scripted one on the same simulators
     run = TrainingRun(iterations=iteration, frames=frames, train_hours=round(train_hours, 3),
                       selected_iteration=selected, best_check=best[0] if best else None)

@@ -18,6 +18,7 @@ from torchrl_fluid.sim import init_taichi
 #: The test files that take longest (tens of seconds to minutes each), longest first.
 LONGEST_FIRST = (
     "tests/recipes/test_recipes.py",
+    "tests/recipes/test_recipes3d.py",
     "tests/sim/test_physics.py",
     "tests/envs/test_scoop_envs.py",
     "tests/sim/test_sph_physics.py",

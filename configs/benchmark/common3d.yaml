@@ -15,6 +15,8 @@ algo:
     zero_mean_init: false        # no residual controller to start from
     bc_weight: 0.0               # the paper clones nothing
     actor_delay: 0
+buffer:
+  capacity: 500                  # trajectories: 500,000 transitions of 1000-step episodes
 train:
   env_batch_size: 4              # scenes per iteration, one 1000-step episode each (4,000 frames)
   total_frames: 400000           # the 2-hour wall limit below stops a CPU run first

@@ -38,8 +38,10 @@ def encoder_run(work) -> Run:
 
 @pytest.fixture(scope="module")
 def balance_run(work) -> Run:
-    """4 iterations of 4 scenes x 10 steps; the encoder pretrained into the run folder; wandb offline, videos."""
-    return run_recipe("train", work / "balance", *TINY3D, "logger.mode=offline", config_name="balance3d")
+    """4 iterations of 4 scenes x 10 steps; the encoder pretrained into the run folder; wandb offline, videos; the
+    protocol also at 50 cells (a transfer setting, as Table 8's resolutions are)."""
+    return run_recipe("train", work / "balance", *TINY3D, "logger.mode=offline",
+                      "evaluation.transfer=[{resolutions: [50]}]", config_name="balance3d")
 
 
 @pytest.fixture(scope="module")
@@ -112,9 +114,15 @@ def test_balance3d_agent_reads_the_3d_observations(balance_run):
 def test_balance3d_protocol_is_table8s_beside_the_scripted_controller(balance_run):
     summary = balance_run.summary()
     kept = json.loads((balance_run.run_dir / "results.json").read_text())
-    assert [(r["label"], r["metric"]) for r in kept["results"]] == [("meta_sac", "frames_balanced"),
-                                                                     ("scripted", "frames_balanced")]
-    assert [(p["a"], p["b"]) for p in kept["paired"]] == [("meta_sac", "scripted")]
+    setting = "[resolutions=[50]]"
+    assert [(r["label"], r["metric"]) for r in kept["results"]] == [
+        ("meta_sac", "frames_balanced"), ("scripted", "frames_balanced"),
+        (f"meta_sac {setting}", "frames_balanced"), (f"scripted {setting}", "frames_balanced")]
+    # each paired with the scripted controller on its own simulators: the training draw, then 50 cells
+    assert [(p["a"], p["b"]) for p in kept["paired"]] == [("meta_sac", "scripted"),
+                                                          (f"meta_sac {setting}", f"scripted {setting}")]
+    assert all(sim["resolution"] == 50 for sim in kept["results"][2]["simulators"])
+    assert kept["results"][2]["simulators"] == kept["results"][3]["simulators"]
     for key in ("video", "scripted_video"):
         assert Path(summary[key]).is_file() and Path(summary[key]).stat().st_size > 1000, key
     assert Path(summary["curves"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
