@@ -1,7 +1,7 @@
 """The 3D benchmarks' configs of recipes/train.py run end to end with tiny overrides (experiment=tiny3d:
 40x24x16 simulators, an 8x6x4 observation, 10-step episodes): pretraining Table 4's encoder, training,
-resume, the final protocol beside the scripted controller, videos; and recipes/evaluate.py on a 3D
-checkpoint, with the paper's test setup (no cuboid faces).
+resume (Balance3D, Juggle3D), the final protocol beside the scripted controller, videos; and
+recipes/evaluate.py on a 3D checkpoint, with the paper's test setup (no cuboid faces).
 
 As in test_recipes.py, the module-scoped fixtures run each recipe once and the tests check one output each.
 """
@@ -59,9 +59,18 @@ def juggle_run(work, encoder_run) -> Run:
 
 
 @pytest.fixture(scope="module")
+def juggle_resumed(work, encoder_run) -> tuple[Run, Run]:
+    """Juggle3D stopped after 2 of 4 iterations, then resumed (its instructions are drawn per episode)."""
+    common = [*TINY3D, f"encoder.path={work / 'encoder3d.pt'}", "logger=csv", "train.eval_every=0",
+              "video.enabled=false", "evaluation.scripted=false"]
+    first = run_recipe("train", work / "juggle_resumed", *common, "train.total_frames=80", config_name="juggle3d")
+    return first, run_recipe("train", work / "juggle_resumed", *common, config_name="juggle3d")
+
+
+@pytest.fixture(scope="module")
 def music_run(work, encoder_run) -> Run:
     return run_recipe("train", work / "music", *TINY3D, *MUSIC_TINY, f"encoder.path={work / 'encoder3d.pt'}",
-                      "logger=csv", "train.eval_every=0", config_name="music_player3d")
+                      "logger=csv", "train.eval_every=0", "video.enabled=false", config_name="music_player3d")
 
 
 # ------------------------------------------------------------------ pretraining Table 4's encoder
@@ -160,6 +169,13 @@ def test_juggle3d_trains_and_counts_swaps(juggle_run):
                                                                        ("scripted", "swaps_completed")]
     assert all(r["mean"] >= 0 for r in summary["results"])
     assert Path(summary["video"]).stat().st_size > 1000
+
+
+def test_juggle3d_resumed_run_continues_with_the_same_losses(juggle_run, juggle_resumed):
+    first, second = juggle_resumed
+    assert first.summary()["frames"] == 80 and second.summary()["frames"] == 160 and "resumed" in second.stdout
+    for name in ("train/loss_qvalue", "train/loss_actor", "train/loss_kl", "train/episode_return"):
+        assert scalars(second.run_dir, name) == scalars(juggle_run.run_dir, name), name
 
 
 def test_music_player3d_trains_and_scores_the_hit_rate(music_run):
