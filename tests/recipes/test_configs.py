@@ -96,7 +96,7 @@ def test_balance3d_config_is_table8s_protocol():
     assert tested["distribution"]["fixed"] == {} and tested["options"] == {"cuboid_enabled": False}
     music = parse(TrainRecipeConfig, compose(config_name="music_player3d"))
     assert music.evaluation.options == {"melodies": ["c_major_scale", "frere_jacques", "ode_to_joy", "twinkle"]}
-    assert parse(TrainRecipeConfig, compose(config_name="juggle3d")).evaluation.options == {}
+    assert parse(TrainRecipeConfig, compose(config_name="juggle3d")).evaluation.options is None
 
 
 @pytest.mark.parametrize("config_name", ["pretrain_encoder", "evaluate", "render"])
