@@ -2,5 +2,5 @@
 # The metric is swaps completed: the instructed pair within 0.1 m of its new targets before a ball falls.
 defaults:
   - scoop
-  - override benchmark: juggle3d
+  - override benchmark3d: juggle3d
   - _self_

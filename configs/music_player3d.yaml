@@ -2,5 +2,5 @@
 # Training draws random scripts; the final protocol plays the shipped melodies, which training never sees.
 defaults:
   - scoop
-  - override benchmark: music_player3d
+  - override benchmark3d: music_player3d
   - _self_

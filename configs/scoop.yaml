@@ -1,5 +1,5 @@
 # recipes/train.py: meta-RL SAC on solid scooping (paper section 5.1, Table 6).
-# Groups: env, algo, buffer, collector, logger, encoder; benchmark=<name> (configs/<name>.yaml picks it)
+# Groups: env, algo, buffer, collector, logger, encoder; benchmark3d=<name> (configs/<name>.yaml picks it)
 # replaces this file's choices for another benchmark; experiment=<name> applies a preset last.
 # Defaults are the CPU config: 64^2 MPM simulators (the paper trains at 128-192), a 32x32 observation.
 defaults:
@@ -10,7 +10,7 @@ defaults:
   - logger: wandb
   - encoder: pretrain
   - _self_
-  - benchmark: null        # benchmark=<name> (what --config-name <name> picks): a 3D benchmark's sections
+  - benchmark3d: null      # benchmark3d=<name> (what --config-name <name> picks): a 3D benchmark's sections
   - experiment: null
 
 env:

@@ -38,7 +38,7 @@ def hydra_dir():
 
 def test_groups_exist():
     assert options("env") == sorted([*ENVS_2D, *CONFIGS_3D])
-    assert options("benchmark") == sorted(["common3d", *CONFIGS_3D])
+    assert options("benchmark3d") == sorted(["common3d", *CONFIGS_3D])
     assert options("algo") == ["meta_sac", "sac"]
     assert set(options("experiment")) >= {"demo", "tiny", "sac_random", "sac_fixed", "no_her", "no_task_repr"}
     assert set(options("collector")) == {"single", "multi", "ray"}

@@ -6,6 +6,8 @@ by its address, and it is stopped at the end; no Ray process of it may be left b
 from __future__ import annotations
 
 import functools
+import os
+import secrets
 import socket
 import subprocess
 import sys
@@ -46,8 +48,17 @@ def cluster_processes(port: int) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def ray_head():
-    """A Ray head on 127.0.0.1 with 2 CPUs; its address. Stopped, and checked gone, afterwards."""
+def ray_head(tmp_path_factory):
+    """A Ray head on 127.0.0.1 with 2 CPUs; its address. Stopped, and checked gone, afterwards.
+
+    Ray turns token authentication on by default: the cluster's token is a file of this test's
+    (``RAY_AUTH_TOKEN_PATH``), which the head, this process and the recipe's subprocess all read,
+    as every node of a real cluster reads its copy of the head's token.
+    """
+    token = tmp_path_factory.mktemp("ray") / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    before = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
     port = free_port()
     subprocess.run([RAY, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
                     "--include-dashboard=false", "--disable-usage-stats"], check=True, capture_output=True,
@@ -59,6 +70,10 @@ def ray_head():
         deadline = time.time() + 30
         while cluster_processes(port) and time.time() < deadline:
             time.sleep(0.5)
+        if before is None:
+            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN_PATH"] = before
         left = cluster_processes(port)
         assert not left, f"Ray processes left behind: {left}"
 

@@ -1,5 +1,5 @@
 # @package _global_
-# benchmark=juggle3d (configs/juggle3d.yaml picks it): 3D multi-ball juggling (section 5.4).
+# benchmark3d=juggle3d (configs/juggle3d.yaml picks it): 3D multi-ball juggling (section 5.4).
 # The metric is swaps completed: the instructed pair within 0.1 m of its new targets before a ball falls.
 defaults:
   - common3d

@@ -1,5 +1,5 @@
 # @package _global_
-# What the 3D configs share (benchmark/balance3d.yaml, juggle3d.yaml, music_player3d.yaml include it; not a
+# What the 3D configs share (benchmark3d/balance3d.yaml, juggle3d.yaml, music_player3d.yaml include it; not a
 # benchmark of its own): the loop, logger, checkpoints and protocol of configs/scoop.yaml, with the agent's
 # 3D choices and Table 4's encoder on the 3D observation grid. Each benchmark config sets the env,
 # what the agent reads and how it is evaluated.

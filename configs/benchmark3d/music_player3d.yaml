@@ -1,5 +1,5 @@
 # @package _global_
-# benchmark=music_player3d (configs/music_player3d.yaml picks it): the music player (section 5.5).
+# benchmark3d=music_player3d (configs/music_player3d.yaml picks it): the music player (section 5.5).
 # Training draws random scripts; the final protocol plays the shipped melodies, which training never sees.
 defaults:
   - common3d
