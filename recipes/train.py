@@ -218,8 +218,9 @@ def train(hydra_cfg: DictConfig) -> dict:
         kept = load_checkpoint(best_path)
         agent.load_state_dict(kept["agent"])
         selected = int(kept["iteration"])
+        which = "the last" if selected == iteration else f"not the last ({iteration})"
         print(f"evaluating the controller of iteration {selected} (check {kept['metric']:.3f} on "
-              f"{cfg.train.eval_simulators} validation simulators), not the last ({iteration})")
+              f"{cfg.train.eval_simulators} validation simulators), {which}")
 
     # ---- final evaluation: the protocol for the agent and the scripted baseline, then both at each transfer setting
     ev = cfg.evaluation
