@@ -96,12 +96,14 @@ def train(hydra_cfg: DictConfig) -> dict:
 
     # ---- resume: networks, optimiser, alpha, buffer, RNG, counters
     iteration, frames, best = 0, 0, None  # best: (check metric, iteration) of the kept controller
+    earlier_s = 0.0  # training seconds of the run's earlier processes (a resumed run counts them too)
     if ckpt:
         best = tuple(ckpt["best"]) if ckpt.get("best") else None
         agent.load_state_dict(ckpt["agent"])
         updater.optimizer.load_state_dict(ckpt["optimizer"])
         buffer.load_state_dict(ckpt["buffer"])
         iteration, frames = int(ckpt["iteration"]), int(ckpt["frames"])
+        earlier_s = float(ckpt.get("train_seconds", 0.0))
         print(f"resumed {ckpt_path} at iteration {iteration} ({frames} frames)")
 
     # ---- collector: one whole episode per scene per batch
@@ -204,13 +206,14 @@ def train(hydra_cfg: DictConfig) -> dict:
                 "optimizer": updater.optimizer.state_dict(), "buffer": buffer.state_dict(), "rng": rng_state(),
                 "logger_run_id": logger.run_id, "config": plain_cfg,
                 "encoder_path": str(encoder_path), "best": best,
+                "train_seconds": earlier_s + time.time() - start,
             }, ckpt_path)
         if done:
             break
         t_collect = time.time()
     bar.close()
     collector.shutdown()
-    train_hours = (time.time() - start) / 3600.0
+    train_hours = (earlier_s + time.time() - start) / 3600.0  # over every process of the run
 
     # ---- the controller to evaluate: the last one, or the best-checked one (train.keep_best)
     selected = iteration
