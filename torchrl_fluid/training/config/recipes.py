@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ...envs import valid_options
 from ...evaluation.protocol import PROTOCOLS
 from .schema import option, section
 from .sections import (AlgoConfig, BufferConfig, CollectorConfig, EncoderConfig, EnvConfig, EvaluationConfig,
@@ -58,11 +57,9 @@ class TrainRecipeConfig:
         why = mirror_problem(self.env, self.encoder)
         if why:
             yield why
-        if self.evaluation.options:  # null: none
-            valid = set(valid_options(self.env.name))
-            unknown = sorted(set(self.evaluation.options) - valid)
-            if unknown:
-                yield f"evaluation.options has unknown options {unknown} for {self.env.name}; valid: {sorted(valid)}"
+        why = self.env.options_problem(self.evaluation.options, "evaluation.options")
+        if why:
+            yield why
         for i, setting in enumerate(self.evaluation.transfer):
             why = self.env.override_problem(setting)
             if not why and "env" in setting:  # the trained controller observes its own number of balls
@@ -91,10 +88,9 @@ class EvaluateConfig:
     taichi: TaichiConfig = section(TaichiConfig)
 
     def checks(self, at):
-        valid = set(valid_options(self.env.name))
-        unknown = sorted(set(self.options or {}) - valid)
-        if unknown:
-            yield f"options has unknown options {unknown} for {self.env.name}; valid: {sorted(valid)}"
+        why = self.env.options_problem(self.options, "options")
+        if why:
+            yield why
         if not self.checkpoints and not self.scripted:
             yield "nothing to evaluate: give checkpoints={label: path} and/or scripted=true"
         unknown = [s for s in self.settings if s not in self.setting_overrides]

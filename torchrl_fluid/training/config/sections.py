@@ -110,13 +110,21 @@ class EnvConfig:
                 yield (f"{at('obs_grid')} must be {dims} ints >= {low} for {self.name} "
                        f"(default {list(self._default_grid())}); "
                        f"got {list(self.obs_grid)}")
-        valid = set(valid_options(self.name)) - set(_OWN_KEYS)
-        unknown = sorted(set(self.options) - valid)
-        if unknown:
-            yield f"{at('options')} has unknown options {unknown} for {self.name}; valid: {sorted(valid)}"
+        why = self.options_problem(self.options, at("options"), own=False)
+        if why:
+            yield why
         why = distribution_problem(self.distribution, self.three_d)
         if why:
             yield f"{at('distribution')} is invalid: {why}"
+
+    def options_problem(self, options: Mapping | None, where: str, own: bool = True) -> str:
+        """'' when every key of ``options`` (at config path ``where``) is a make_env option of this
+        benchmark, else what is wrong; ``own=False`` also refuses the keys this config has fields for."""
+        valid = set(valid_options(self.name)) - (set() if own else set(_OWN_KEYS))
+        unknown = sorted(set(options or {}) - valid)
+        if unknown:
+            return f"{where} has unknown options {unknown} for {self.name}; valid: {sorted(valid)}"
+        return ""
 
     def _default_grid(self) -> tuple[int, ...]:
         return tuple(DEFAULT_OBSERVATION_GRID_3D if self.three_d else DEFAULT_OBSERVATION_GRID)
