@@ -1,4 +1,4 @@
-# Sourced by recipes/cpu_results.sh and recipes/cpu_tables.sh: strict mode, the repository root, the
+# Sourced by the recipes/cpu_*.sh scripts: strict mode, the repository root, the
 # interpreter (PY), the output root (OUT, default runs/cpu) with its logs/ folder, one thread per process.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."

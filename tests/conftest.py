@@ -1,5 +1,8 @@
 """Shared fixtures: one Taichi CPU runtime for the whole session, seeded generators, one torch thread.
 
+Each process's Taichi and torch threads share the machine's cores between xdist's workers
+(:func:`threads_per_process`): one thread each under ``make test``'s two workers on two cores.
+
 The suite runs on two xdist workers, a whole file per worker at a time (``--dist loadfile``, so a
 module's compiled simulators are shared by its tests). Files are handed out in collection order
 (``--no-loadscope-reorder``: xdist would otherwise hand out the files with the most tests first),
@@ -52,9 +55,22 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
 
 
+def threads_per_process() -> int:
+    """The cores this process may use: all of them, shared between xdist's workers when there are several.
+
+    Two workers with every core each would run twice as many busy threads as there are cores (Taichi's
+    and torch's pools spin while they wait), which costs more than the second thread gives.
+    ``TORCH_NUM_THREADS`` / ``TI_CPU_MAX_NUM_THREADS`` override it for torch / Taichi.
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    return max(1, cores // max(1, workers))
+
+
 def pytest_configure(config):
-    init_taichi(arch="cpu")
-    torch.set_num_threads(int(os.environ.get("TORCH_NUM_THREADS", "2")))
+    threads = threads_per_process()
+    init_taichi(arch="cpu", num_threads=int(os.environ.get("TI_CPU_MAX_NUM_THREADS", threads)))
+    torch.set_num_threads(int(os.environ.get("TORCH_NUM_THREADS", threads)))
 
 
 @pytest.fixture

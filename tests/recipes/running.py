@@ -20,6 +20,8 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -53,7 +55,7 @@ def run_recipe(name: str, run_dir: Path, *overrides: str, config_name: str | Non
     argv, env = sys.argv, {k: os.environ.get(k) for k in ("WANDB_SILENT", "WANDB_MODE")}
     os.environ.update({"WANDB_SILENT": "true", "WANDB_MODE": "offline"})
     sys.argv = _command(name, run_dir, overrides, config_name)
-    code = 0
+    code, threads = 0, torch.get_num_threads()  # the recipe's torch_threads must not outlive it
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:  # as `python recipes/<name>.py`: the file runs as __main__, so hydra finds ../configs beside it
@@ -65,6 +67,7 @@ def run_recipe(name: str, run_dir: Path, *overrides: str, config_name: str | Non
                 code = 1
     finally:
         sys.argv = argv
+        torch.set_num_threads(threads)
         for key, value in env.items():
             if value is None:
                 os.environ.pop(key, None)

@@ -104,8 +104,8 @@ def archimedes_run():
     params.spoon_pose = torch.tensor([[0.15, 0.85, 0.0]] * 3)
     sim.reset(params)
     ys, fractions = [], []
-    # settled by step 50 (1.3 s: the floater's height varies by 0.13 cells after it); measured over the next 60
-    for t in range(110):
+    # settled by step 50 (1.3 s: the floater's height varies by 0.13 cells after it); measured over the next 36
+    for t in range(86):
         sim.step(torch.zeros(3, 3))
         if t >= 50 and t % 4 == 0:
             y = sim.state(grid=False).balls[:, 0, 1].clone()

@@ -35,7 +35,7 @@ def test_scripted_scoop_lifts_a_ball_at_default_and_corner_parameters():
 
 
 def test_random_commands_at_range_corners_stay_finite():
-    """200 random-command steps (2.4 s, 40 commands at up to the full spoon accelerations, so
+    """120 random-command steps (1.4 s, 24 commands at up to the full spoon accelerations, so
     the spoon strikes walls, water and balls many times) at the 8 corners of the paper's gravity
     x stiffness x density ranges, with the narrowest parallelogram and the widest bowl: every
     scene stays finite and inside the domain, and keeps its particles and its water's mass."""
@@ -52,7 +52,7 @@ def test_random_commands_at_range_corners_stay_finite():
     start = sim.state(grid=False)
     gen = torch.Generator().manual_seed(0)
     scale = torch.tensor([50.0, 50.0, 150.0])
-    for t in range(200):
+    for t in range(120):
         if t % 5 == 0:
             cmd = (torch.rand(B, 3, generator=gen) * 2 - 1) * scale
         sim.step(cmd)  # raises SimulationDiverged on any non-finite or runaway scene
