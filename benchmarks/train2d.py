@@ -18,7 +18,9 @@ The velocity encoder is an untrained one of Table 3's shape: its cost does not d
 of a millisecond of noise remain in them; ``scripted`` and ``velocity_encoding`` are timed alone.
 The last line is one JSON object: ``train_frames_per_s`` (frames per second of a whole iteration:
 collection plus ``train.updates_per_iteration`` updates), ``collect_fraction_of_env`` (the collector's
-frames/s over the benchmark env's steps/s alone), ``update_ms`` and ``split_ms``.
+frames/s over the benchmark env's steps/s alone), ``update_ms``, ``update_gemm_ms`` and ``update_gemm_gflop``
+(the update's matrix products alone, :func:`gemm_share`: the floor no overhead reduction goes below) and
+``split_ms``.
 
     python benchmarks/train2d.py [--steps 20] [--updates 40] [hydra overrides, e.g. train.env_batch_size=4]
 """
@@ -127,6 +129,7 @@ def main() -> None:
         _, t = timed(lambda: updater.update(buffer.sample(M, L)))
         times.append(t)
     update_s = statistics.median(times)
+    gemm = gemm_share(lambda: updater.update(buffer.sample(M, L)))
     collect_per_s = frames_per_batch / collect_s
     iteration_s = collect_s + cfg.train.updates_per_iteration * update_s
 
@@ -138,10 +141,39 @@ def main() -> None:
     print(f"update on {M} x {L} tuples: {1e3 * update_s:.1f} ms (median of {args.updates}); an iteration "
           f"({cfg.train.updates_per_iteration} updates): {iteration_s:.1f} s = {frames_per_batch / iteration_s:.1f} "
           "frames/s")
+    print(f"of which matrix products (forward and backward, Table 5 widths): {gemm['gflop']:.2f} GFLOP in "
+          f"{gemm['ms']:.1f} ms ({gemm['gflop_per_s']:.0f} GFLOP/s, torch threads {torch.get_num_threads()}): "
+          f"an update cannot be faster than that at this machine's matrix-product rate; the rest, "
+          f"{1e3 * update_s - gemm['ms']:.1f} ms, is the losses' other operations and Python")
     print(json.dumps({"train_frames_per_s": round(frames_per_batch / iteration_s, 2),
                       "collect_frames_per_s": round(collect_per_s, 2), "env_steps_per_s": round(env_steps_per_s, 2),
                       "collect_fraction_of_env": round(collect_per_s / env_steps_per_s, 3),
-                      "update_ms": round(1e3 * update_s, 2), "split_ms": split_ms}))
+                      "update_ms": round(1e3 * update_s, 2), "update_gemm_ms": round(gemm["ms"], 2),
+                      "update_gemm_gflop": round(gemm["gflop"], 3), "split_ms": split_ms}))
+
+
+#: The matrix products of the networks' forward and backward passes (vmap's stacked critics are bmm).
+GEMM_OPS = ("aten::addmm", "aten::mm", "aten::bmm")
+
+
+def gemm_share(update, repeats: int = 5) -> dict:
+    """The floating-point work and time of one update's matrix products, from torch's profiler.
+
+    Median over ``repeats`` profiled updates of the products' own CPU time (the profiler's overhead is
+    in the Python around them, not in the products), with their FLOPs: the part of an update that no
+    reduction of Python or tensordict overhead can remove at this machine's matrix-product rate.
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    runs = []
+    for _ in range(repeats):
+        with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+            update()
+        events = [e for e in prof.key_averages() if e.key in GEMM_OPS]
+        runs.append((sum(e.self_cpu_time_total for e in events) / 1e3, sum(e.flops for e in events) / 1e9))
+    ms = statistics.median(r[0] for r in runs)
+    gflop = statistics.median(r[1] for r in runs)
+    return {"ms": ms, "gflop": gflop, "gflop_per_s": gflop / (ms / 1e3)}
 
 
 if __name__ == "__main__":

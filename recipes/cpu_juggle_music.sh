@@ -7,6 +7,7 @@
 #
 #     bash recipes/cpu_juggle_music.sh             # HOURS=1 of training each by default
 #     HOURS=2 bash recipes/cpu_juggle_music.sh     # the most one run may take
+#     BENCHMARKS=music_player3d bash recipes/cpu_juggle_music.sh   # one of the two
 #
 # Run folders go to runs/cpu/{juggle3d,music_player3d}/meta_sac/, logs to runs/cpu/logs/; then
 #     python recipes/compare.py 'runs={meta-RL: runs/cpu/juggle3d/meta_sac}'
@@ -23,7 +24,7 @@ common=(encoder.path="$PWD/$ENCODER" torch_threads=1 taichi.num_threads=1 train.
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")
 pids=()
-for bench in juggle3d music_player3d; do
+for bench in ${BENCHMARKS:-juggle3d music_player3d}; do
   nohup $PY recipes/train.py --config-name "$bench" "${common[@]}" hydra.run.dir="$OUT/$bench/meta_sac" \
     > "$OUT/logs/${bench}_meta_sac.log" 2>&1 &
   pids+=($!)
