@@ -13,14 +13,9 @@
 #     python recipes/compare.py 'runs={meta-RL: runs/cpu/juggle3d/meta_sac}'
 source "$(dirname "$0")/cpu_common.sh"
 HOURS=${HOURS:-1.0}
-ENCODER=$OUT/encoder3d/velocity_encoder.pt
+ENCODER=$(encoder3d)  # pretrained on first use (cpu_common.sh)
 
-if [[ ! -f $ENCODER ]]; then  # Table 4's encoder on Balance3D's random-action fields (resolutions 80-120)
-  $PY recipes/pretrain_encoder.py env=balance3d encoder=pretrain3d hydra.run.dir="$OUT/encoder3d" \
-    > "$OUT/logs/encoder3d.log" 2>&1
-fi
-
-common=(encoder.path="$PWD/$ENCODER" torch_threads=1 taichi.num_threads=1 train.max_wall_hours="$HOURS")
+common=(encoder.path="$ENCODER" torch_threads=1 taichi.num_threads=1 train.max_wall_hours="$HOURS")
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")
 pids=()
