@@ -7,13 +7,15 @@ OUT=${OUT:-runs/cpu}
 mkdir -p "$OUT/logs"
 export OMP_NUM_THREADS=1
 
-# The pretrained 3D velocity encoder the 3D recipes share (Table 4's, on Balance3D's random-action fields at
-# resolutions 80-120): pretrained into $OUT/encoder3d/ on first use; prints its path.
-encoder3d() {
-  local encoder=$OUT/encoder3d/velocity_encoder.pt
+# A pretrained velocity encoder in $OUT/<name>/, pretrained on first use with recipes/pretrain_encoder.py and
+# the given overrides (log: $OUT/logs/<name>.log); prints its absolute path. The 3D recipes share
+#     pretrained_encoder encoder3d env=balance3d encoder=pretrain3d
+# (Table 4's, on Balance3D's random-action fields at resolutions 80-120).
+pretrained_encoder() {
+  local name=$1 encoder=$OUT/$1/velocity_encoder.pt
+  shift
   if [[ ! -f $encoder ]]; then
-    $PY recipes/pretrain_encoder.py env=balance3d encoder=pretrain3d hydra.run.dir="$OUT/encoder3d" \
-      > "$OUT/logs/encoder3d.log" 2>&1
+    $PY recipes/pretrain_encoder.py "$@" hydra.run.dir="$OUT/$name" > "$OUT/logs/$name.log" 2>&1
   fi
   [[ $encoder == /* ]] || encoder=$PWD/$encoder
   echo "$encoder"

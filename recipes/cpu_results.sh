@@ -18,14 +18,11 @@ source "$(dirname "$0")/cpu_common.sh"
 FRAMES=${FRAMES:-48000}
 HOURS=${HOURS:-1.6}
 RUNS=${RUNS:-"scoop/meta_sac scoop/sac_random scoop/sac_fixed targeted_scoop/meta_sac targeted_scoop/no_her targeted_scoop/no_task_repr"}
-ENCODER=$OUT/encoder/velocity_encoder.pt
 SCRIPTED=${SCRIPTED:-1}   # 1: the meta-RL runs also evaluate the scripted baseline
+# one encoder for every run (the velocity fields of 64^2 Scoop2D)
+ENCODER=$(pretrained_encoder encoder taichi.num_threads=1)
 
-if [[ ! -f $ENCODER ]]; then  # one encoder for every run (the velocity fields of 64^2 Scoop2D)
-  $PY recipes/pretrain_encoder.py taichi.num_threads=1 hydra.run.dir="$OUT/encoder" > "$OUT/logs/encoder.log" 2>&1
-fi
-
-common=(encoder.path="$PWD/$ENCODER" torch_threads=1 taichi.num_threads=1 train.total_frames="$FRAMES"
+common=(encoder.path="$ENCODER" torch_threads=1 taichi.num_threads=1 train.total_frames="$FRAMES"
         train.max_wall_hours="$HOURS" train.eval_every=5)
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")

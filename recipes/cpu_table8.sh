@@ -13,7 +13,7 @@
 #     python recipes/compare.py 'runs={meta-RL: runs/cpu/balance3d/meta_sac, SAC: runs/cpu/balance3d/sac_fixed}'
 source "$(dirname "$0")/cpu_common.sh"
 HOURS=${HOURS:-1.0}
-ENCODER=$(encoder3d)  # pretrained on first use (cpu_common.sh)
+ENCODER=$(pretrained_encoder encoder3d env=balance3d encoder=pretrain3d)  # on first use
 
 common=(--config-name balance3d encoder.path="$ENCODER" torch_threads=1 taichi.num_threads=1
         train.max_wall_hours="$HOURS")
