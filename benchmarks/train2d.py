@@ -63,6 +63,8 @@ def main() -> None:
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         cfg = parse(TrainRecipeConfig, compose("scoop", overrides=args.overrides))
+    if cfg.torch_threads:  # as recipes/train.py does
+        torch.set_num_threads(cfg.torch_threads)
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
     torch.manual_seed(0)
     B, task_repr = cfg.train.env_batch_size, cfg.algo.task_representation
@@ -133,7 +135,8 @@ def main() -> None:
     collect_per_s = frames_per_batch / collect_s
     iteration_s = collect_s + cfg.train.updates_per_iteration * update_s
 
-    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__}; {cfg.env.name} at "
+    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__} ({torch.get_num_threads()} threads), Taichi "
+          f"threads {cfg.taichi.num_threads or 'all cores'}; {cfg.env.name} at "
           f"{list(cfg.env.distribution['resolutions'])}, B={B}, observation {list(grid)}")
     print("per control step of the B scenes (ms): " + ", ".join(f"{k} {v}" for k, v in split_ms.items()))
     print(f"benchmark env alone: {env_steps_per_s:.1f} steps/s; collector: {frames_per_batch} frames in "
