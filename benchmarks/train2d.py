@@ -59,6 +59,7 @@ def main() -> None:
     from torchrl_fluid.sim import init_taichi
     from torchrl_fluid.training import make_agent, make_buffer, make_collector, make_training_env, make_updater
     from torchrl_fluid.training.config import TrainRecipeConfig, parse
+    from torchrl_fluid.training.threads import torch_threads
     from torchrl_fluid.transforms import ResidualAction, VelocityEncoding
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
@@ -83,7 +84,8 @@ def main() -> None:
 
     # ---- the split, per control step of the B scenes
     parts = {k: [] for k in ("simulator", "benchmark_env", "training_env", "scripted", "velocity_encoding", "policy")}
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+    collect_threads = cfg.collect_torch_threads  # as the recipe collects (torchrl_fluid.training.threads)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM), torch_threads(collect_threads):
         td = env.reset()
         for _ in range(2):  # compile (or load) every kernel first
             td = env.step(policy(td)).get("next")
@@ -118,9 +120,10 @@ def main() -> None:
     # ---- one collector iteration, then the updates on the filled buffer
     frames_per_batch = B * env.max_steps
     collector = make_collector(cfg.collector, None, policy, frames_per_batch, 2 * frames_per_batch, env=env)
-    start = time.perf_counter()
-    batch = next(iter(collector))
-    collect_s = time.perf_counter() - start
+    with torch_threads(collect_threads):
+        start = time.perf_counter()
+        batch = next(iter(collector))
+        collect_s = time.perf_counter() - start
     collector.shutdown()
     buffer.extend(batch.reshape(-1, batch.shape[-1]))
     M, L = cfg.train.num_trajectories, cfg.train.steps_per_trajectory
@@ -135,8 +138,9 @@ def main() -> None:
     collect_per_s = frames_per_batch / collect_s
     iteration_s = collect_s + cfg.train.updates_per_iteration * update_s
 
-    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__} ({torch.get_num_threads()} threads), Taichi "
-          f"threads {cfg.taichi.num_threads or 'all cores'}; {cfg.env.name} at "
+    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__} ({torch.get_num_threads()} threads, "
+          f"{collect_threads or torch.get_num_threads()} while collecting), Taichi threads "
+          f"{cfg.taichi.num_threads or 'all cores'}; {cfg.env.name} at "
           f"{list(cfg.env.distribution['resolutions'])}, B={B}, observation {list(grid)}")
     print("per control step of the B scenes (ms): " + ", ".join(f"{k} {v}" for k, v in split_ms.items()))
     print(f"benchmark env alone: {env_steps_per_s:.1f} steps/s; collector: {frames_per_batch} frames in "
