@@ -11,7 +11,7 @@ vector step is the median over its blocks. Episodes are long enough that no
 autoreset falls inside the timing. The last line is one JSON object with
 ``steps_per_s`` (scene steps per second, per mode) and ``batched_over_sync``.
 
-    python benchmarks/gym_vector.py [--env Scoop2D] [--num-envs 8] [--resolution 64] [--obs-grid 32]
+    python benchmarks/gym_vector.py [--env Scoop2D] [--num-envs 8] [--resolution 64] [--obs-grid 32] [--torch-threads N]
 """
 from __future__ import annotations
 
@@ -49,9 +49,16 @@ def main() -> None:
     parser.add_argument("--obs-grid", type=int, default=32, help="velocity observation grid (square)")
     parser.add_argument("--steps", type=int, default=5, help="vector steps per block")
     parser.add_argument("--blocks", type=int, default=4, help="blocks per mode, alternated")
+    parser.add_argument("--torch-threads", type=int, default=None,
+                        help="torch's intra-op threads (default: torch's own, one per core)")
     args = parser.parse_args()
 
+    import torch
+
     import torchrl_fluid
+
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
 
     env_id = torchrl_fluid.GYM_IDS[args.env]
     options = dict(distribution={"resolutions": (args.resolution,)}, obs_grid=(args.obs_grid,) * 2,
@@ -69,8 +76,8 @@ def main() -> None:
     for e in envs.values():
         e.close()
     per_s = {mode: args.num_envs / statistics.median(times[mode]) for mode in modes}
-    print(f"machine: {os.cpu_count()} cores; {args.env} at {args.resolution}^2, observation {args.obs_grid}^2, "
-          f"B={args.num_envs}")
+    print(f"machine: {os.cpu_count()} cores, torch threads {torch.get_num_threads()}; {args.env} at "
+          f"{args.resolution}^2, observation {args.obs_grid}^2, B={args.num_envs}")
     for mode in modes:
         print(f"{mode:>18}: {per_s[mode]:8.1f} scene-steps/s ({1e3 * statistics.median(times[mode]):7.1f} ms per "
               f"vector step; built and first step in {build_s[mode]:.1f} s)")
