@@ -20,3 +20,19 @@ pretrained_encoder() {
   [[ $encoder == /* ]] || encoder=$PWD/$encoder
   echo "$encoder"
 }
+
+# recipes/train.py with the given arguments, started in the background with its output in
+# $OUT/logs/<name>.log; wait_for_runs waits for every run started so and fails if one did.
+RUN_PIDS=()
+start_training() {
+  local name=$1
+  shift
+  nohup $PY recipes/train.py "$@" > "$OUT/logs/$name.log" 2>&1 &
+  RUN_PIDS+=($!)
+  echo "started $name (pid $!)"
+}
+wait_for_runs() {
+  local status=0 pid
+  for pid in "${RUN_PIDS[@]}"; do wait "$pid" || status=1; done
+  return $status
+}

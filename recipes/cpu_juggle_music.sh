@@ -18,13 +18,7 @@ ENCODER=$(pretrained_encoder encoder3d env=balance3d encoder=pretrain3d)  # on f
 common=(encoder.path="$ENCODER" torch_threads=1 taichi.num_threads=1 train.max_wall_hours="$HOURS")
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")
-pids=()
 for bench in ${BENCHMARKS:-juggle3d music_player3d}; do
-  nohup $PY recipes/train.py --config-name "$bench" "${common[@]}" hydra.run.dir="$OUT/$bench/meta_sac" \
-    > "$OUT/logs/${bench}_meta_sac.log" 2>&1 &
-  pids+=($!)
-  echo "started $bench/meta_sac (pid $!)"
+  start_training "${bench}_meta_sac" --config-name "$bench" "${common[@]}" hydra.run.dir="$OUT/$bench/meta_sac"
 done
-status=0
-for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-exit $status
+wait_for_runs

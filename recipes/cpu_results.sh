@@ -26,7 +26,6 @@ common=(encoder.path="$ENCODER" torch_threads=1 taichi.num_threads=1 train.total
         train.max_wall_hours="$HOURS" train.eval_every=5)
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")
-pids=()
 for run in $RUNS; do
   bench=${run%%/*}; variant=${run##*/}
   args=("${common[@]}" hydra.run.dir="$OUT/$bench/$variant")
@@ -36,10 +35,6 @@ for run in $RUNS; do
     args+=(experiment="$variant" evaluation.scripted=false)
   fi
   # one training script; the benchmark is its config (configs/scoop.yaml, configs/targeted_scoop.yaml)
-  nohup $PY recipes/train.py --config-name "$bench" "${args[@]}" > "$OUT/logs/${bench}_${variant}.log" 2>&1 &
-  pids+=($!)
-  echo "started $bench/$variant (pid $!)"
+  start_training "${bench}_${variant}" --config-name "$bench" "${args[@]}"
 done
-status=0
-for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-exit $status
+wait_for_runs

@@ -19,14 +19,7 @@ common=(--config-name balance3d encoder.path="$ENCODER" torch_threads=1 taichi.n
         train.max_wall_hours="$HOURS")
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")
-nohup $PY recipes/train.py "${common[@]}" hydra.run.dir="$OUT/balance3d/meta_sac" \
-  > "$OUT/logs/balance3d_meta_sac.log" 2>&1 &
-meta=$!
-nohup $PY recipes/train.py "${common[@]}" experiment=sac_fixed3d evaluation.scripted=false \
-  hydra.run.dir="$OUT/balance3d/sac_fixed" > "$OUT/logs/balance3d_sac_fixed.log" 2>&1 &
-sac=$!
-echo "started balance3d/meta_sac (pid $meta) and balance3d/sac_fixed (pid $sac)"
-status=0
-wait "$meta" || status=1
-wait "$sac" || status=1
-exit $status
+start_training balance3d_meta_sac "${common[@]}" hydra.run.dir="$OUT/balance3d/meta_sac"
+start_training balance3d_sac_fixed "${common[@]}" experiment=sac_fixed3d evaluation.scripted=false \
+  hydra.run.dir="$OUT/balance3d/sac_fixed"
+wait_for_runs

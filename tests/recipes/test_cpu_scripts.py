@@ -21,6 +21,7 @@ for arg in "$@"; do
     mkdir -p "${arg#hydra.run.dir=}" && touch "${arg#hydra.run.dir=}/velocity_encoder.pt"
   fi
 done
+if [[ -n ${FAIL_TRAIN:-} && $1 == recipes/train.py ]]; then exit 3; fi
 """
 
 
@@ -82,3 +83,10 @@ def test_cpu_results_runs_each_named_method_at_the_frame_budget(tmp_path):
     for args in runs.values():
         assert "train.total_frames=1000" in args
         assert f"encoder.path={tmp_path / 'out' / 'encoder' / 'velocity_encoder.pt'}" in args
+
+
+def test_a_failed_run_fails_the_script_after_every_run_has_ended(tmp_path):
+    with pytest.raises(subprocess.CalledProcessError):
+        run_script(tmp_path, "cpu_juggle_music.sh", FAIL_TRAIN="1")
+    calls = [shlex.split(line) for line in (tmp_path / "calls.txt").read_text().splitlines()]
+    assert set(train_runs(calls)) == {"juggle3d/meta_sac", "music_player3d/meta_sac"}
