@@ -10,7 +10,8 @@ the Table 5 agent, its updater and the replay buffer. In one run on this machine
   init tracking and the residual), of which ``scripted`` (the scripted base controller alone) and
   ``velocity_encoding`` (the encoder on the step's field alone), and ``policy`` (actor and context
   encoder);
-* one iteration of TorchRL's collector (one whole episode per scene), and ``updates`` SAC updates on
+* ``iterations`` iterations of TorchRL's collector (one whole episode per scene each; the median), and
+  ``updates`` SAC updates on
   the filled buffer at the config's batch (``train.num_trajectories`` x ``train.steps_per_trajectory``).
 
 The velocity encoder is an untrained one of Table 3's shape: its cost does not depend on its weights.
@@ -49,6 +50,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20, help="control steps per part in the split")
     parser.add_argument("--updates", type=int, default=40, help="SAC updates timed")
+    parser.add_argument("--iterations", type=int, default=3, help="collector iterations timed (the median)")
     parser.add_argument("overrides", nargs="*", help="hydra overrides of configs/scoop.yaml")
     args = parser.parse_args()
 
@@ -117,15 +119,20 @@ def main() -> None:
     split_ms = {k: round(1e3 * v, 2) for k, v in split_ms.items()}
     env_steps_per_s = B / med["benchmark_env"]
 
-    # ---- one collector iteration, then the updates on the filled buffer
+    # ---- collector iterations (the median of several: one varies by 10-20% on a 2-core machine), then the
+    # updates on the filled buffer
     frames_per_batch = B * env.max_steps
-    collector = make_collector(cfg.collector, None, policy, frames_per_batch, 2 * frames_per_batch, env=env)
+    n_iter = args.iterations
+    collector = make_collector(cfg.collector, None, policy, frames_per_batch, n_iter * frames_per_batch, env=env)
+    collect_times = []
     with torch_threads(collect_threads):
         start = time.perf_counter()
-        batch = next(iter(collector))
-        collect_s = time.perf_counter() - start
+        for batch in collector:
+            collect_times.append(time.perf_counter() - start)
+            buffer.extend(batch.reshape(-1, batch.shape[-1]))
+            start = time.perf_counter()
     collector.shutdown()
-    buffer.extend(batch.reshape(-1, batch.shape[-1]))
+    collect_s = statistics.median(collect_times)
     M, L = cfg.train.num_trajectories, cfg.train.steps_per_trajectory
     for _ in range(3):  # first calls allocate
         updater.update(buffer.sample(M, L))
@@ -144,7 +151,7 @@ def main() -> None:
           f"{list(cfg.env.distribution['resolutions'])}, B={B}, observation {list(grid)}")
     print("per control step of the B scenes (ms): " + ", ".join(f"{k} {v}" for k, v in split_ms.items()))
     print(f"benchmark env alone: {env_steps_per_s:.1f} steps/s; collector: {frames_per_batch} frames in "
-          f"{collect_s:.1f} s = {collect_per_s:.1f} frames/s ({collect_per_s / env_steps_per_s:.2f} of the env alone)")
+          f"{collect_s:.1f} s (median of {n_iter}) = {collect_per_s:.1f} frames/s ({collect_per_s / env_steps_per_s:.2f} of the env alone)")
     print(f"update on {M} x {L} tuples: {1e3 * update_s:.1f} ms (median of {args.updates}); an iteration "
           f"({cfg.train.updates_per_iteration} updates): {iteration_s:.1f} s = {frames_per_batch / iteration_s:.1f} "
           "frames/s")

@@ -1,10 +1,10 @@
-"""torch's intra-op thread count per phase of training: collection and updates want different ones.
+"""torch's intra-op thread count per phase of training: collection and updates may want different ones.
 
 While the simulator steps, Taichi's threads use every core and torch only runs the policy and the
-encoders on a few rows; torch's idle OpenMP threads spin-wait after each of those small operations, on
-the cores Taichi needs. During the updates Taichi is idle and torch's matrix products use every core.
-So the loop collects with few torch threads (``collect_torch_threads``) and updates with many
-(``torch_threads``).
+encoders on a few rows; during the updates Taichi is idle and torch's matrix products can use every
+core. ``collect_torch_threads`` sets torch's count for the first phase, ``torch_threads`` for the
+second (on a 2-core machine the first made no measurable difference: docs/training.md, "Throughput on
+a CPU").
 """
 from __future__ import annotations
 
