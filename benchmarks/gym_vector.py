@@ -47,8 +47,8 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=8)
     parser.add_argument("--resolution", type=int, default=64, help="simulator grid (the CPU default of the recipes)")
     parser.add_argument("--obs-grid", type=int, default=32, help="velocity observation grid (square)")
-    parser.add_argument("--steps", type=int, default=5, help="vector steps per block")
-    parser.add_argument("--blocks", type=int, default=4, help="blocks per mode, alternated")
+    parser.add_argument("--steps", type=int, default=10, help="vector steps per block")
+    parser.add_argument("--blocks", type=int, default=8, help="blocks per mode, alternated")
     parser.add_argument("--torch-threads", type=int, default=None,
                         help="torch's intra-op threads (default: torch's own, one per core)")
     args = parser.parse_args()
