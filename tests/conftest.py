@@ -31,6 +31,7 @@ LONGEST_FIRST = (
     "tests/transforms/test_residual_action.py",
     "tests/metarl/test_learning.py",
     "tests/sim/test_scoop_and_ranges.py",
+    "tests/test_benchmarks.py",
     "tests/envs/test_gym_scripted_render.py",
     "tests/envs/test_sph_envs.py",
     "tests/sim/test_interface.py",

@@ -1,0 +1,41 @@
+"""The throughput benchmarks under ``benchmarks/`` run at tiny sizes and print the JSON line they document.
+
+What they measure is not checked here (timings belong in the benchmarks, never in tests); that they run,
+and that their figures hang together, is: each script is a subprocess with one thread, as a user runs it.
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def last_json_line(script: str, *args: str) -> dict:
+    env = {**os.environ, "TI_CPU_MAX_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_train2d_prints_the_split_and_the_updates_matrix_products():
+    res = last_json_line("train2d.py", "--steps", "2", "--updates", "2", "--iterations", "1",
+                         "train.env_batch_size=2", "env.max_steps=10", "taichi.num_threads=1", "torch_threads=1")
+    assert set(res["split_ms"]) == {"simulator", "env_layer", "transforms", "scripted", "velocity_encoding", "policy"}
+    for key in ("train_frames_per_s", "collect_frames_per_s", "env_steps_per_s", "update_ms", "update_gemm_ms"):
+        assert math.isfinite(res[key]) and res[key] > 0, key
+    # the matrix products are part of an update; Table 5's widths on 32 x 8 tuples are over a GFLOP
+    assert res["update_gemm_ms"] < res["update_ms"]
+    assert 1.0 < res["update_gemm_gflop"] < 10.0
+    assert abs(res["collect_fraction_of_env"] - res["collect_frames_per_s"] / res["env_steps_per_s"]) < 0.01
+
+
+def test_gym_vector_prints_both_modes_and_their_ratio():
+    res = last_json_line("gym_vector.py", "--num-envs", "2", "--steps", "1", "--blocks", "1", "--torch-threads", "1")
+    per_s = res["steps_per_s"]
+    assert set(per_s) == {"vector_entry_point", "sync"} and min(per_s.values()) > 0
+    assert res["num_envs"] == 2
+    assert abs(res["batched_over_sync"] - per_s["vector_entry_point"] / per_s["sync"]) < 0.01
