@@ -2,7 +2,7 @@
 # Every method of Table 6 (scooping: meta-RL, SAC on random simulators, SAC on one fixed simulator,
 # scripted) and Table 7 / Figure 9 (targeted scooping with 4 bad balls: meta-RL with HER and the task
 # representation, without HER, without the task representation), side by side on one CPU machine.
-# docs/results.md gives the per-run commands behind its numbers; this runs all six at one budget.
+# docs/results_runs.md gives the per-run commands behind its numbers; this runs all six at one budget.
 #
 #     bash recipes/cpu_results.sh                 # FRAMES=48000 HOURS=1.6 by default
 #     FRAMES=240000 HOURS=2 RUNS="scoop/meta_sac" bash recipes/cpu_results.sh
