@@ -61,7 +61,6 @@ def main() -> None:
     from torchrl_fluid.sim import init_taichi
     from torchrl_fluid.training import make_agent, make_buffer, make_collector, make_training_env, make_updater
     from torchrl_fluid.training.config import TrainRecipeConfig, parse
-    from torchrl_fluid.training.threads import torch_threads
     from torchrl_fluid.transforms import ResidualAction, VelocityEncoding
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
@@ -86,8 +85,7 @@ def main() -> None:
 
     # ---- the split, per control step of the B scenes
     parts = {k: [] for k in ("simulator", "benchmark_env", "training_env", "scripted", "velocity_encoding", "policy")}
-    collect_threads = cfg.collect_torch_threads  # as the recipe collects (torchrl_fluid.training.threads)
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM), torch_threads(collect_threads):
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         td = env.reset()
         for _ in range(2):  # compile (or load) every kernel first
             td = env.step(policy(td)).get("next")
@@ -125,12 +123,11 @@ def main() -> None:
     n_iter = args.iterations
     collector = make_collector(cfg.collector, None, policy, frames_per_batch, n_iter * frames_per_batch, env=env)
     collect_times = []
-    with torch_threads(collect_threads):
+    start = time.perf_counter()
+    for batch in collector:
+        collect_times.append(time.perf_counter() - start)
+        buffer.extend(batch.reshape(-1, batch.shape[-1]))
         start = time.perf_counter()
-        for batch in collector:
-            collect_times.append(time.perf_counter() - start)
-            buffer.extend(batch.reshape(-1, batch.shape[-1]))
-            start = time.perf_counter()
     collector.shutdown()
     collect_s = statistics.median(collect_times)
     M, L = cfg.train.num_trajectories, cfg.train.steps_per_trajectory
@@ -145,9 +142,8 @@ def main() -> None:
     collect_per_s = frames_per_batch / collect_s
     iteration_s = collect_s + cfg.train.updates_per_iteration * update_s
 
-    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__} ({torch.get_num_threads()} threads, "
-          f"{collect_threads or torch.get_num_threads()} while collecting), Taichi threads "
-          f"{cfg.taichi.num_threads or 'all cores'}; {cfg.env.name} at "
+    print(f"machine: {os.cpu_count()} cores; torch {torch.__version__} ({torch.get_num_threads()} threads), "
+          f"Taichi threads {cfg.taichi.num_threads or 'all cores'}; {cfg.env.name} at "
           f"{list(cfg.env.distribution['resolutions'])}, B={B}, observation {list(grid)}")
     print("per control step of the B scenes (ms): " + ", ".join(f"{k} {v}" for k, v in split_ms.items()))
     print(f"benchmark env alone: {env_steps_per_s:.1f} steps/s; collector: {frames_per_batch} frames in "

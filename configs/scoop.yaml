@@ -31,7 +31,6 @@ exp_name: scoop
 variant: meta_sac           # which method (experiment presets set it: sac_random, sac_fixed, no_her, ...)
 seed: 0
 torch_threads: null        # null: torch's default; 1 makes a run bit-reproducible
-collect_torch_threads: null  # torch threads while the simulator steps (collection, evaluation); null: torch_threads
 taichi:
   arch: cpu                # cuda on a GPU machine
   num_threads: null        # null: all cores

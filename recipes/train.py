@@ -47,7 +47,6 @@ from torchrl_fluid.training import (RunLogger, env_factory, evaluation_env_confi
                                     resolve_encoder, rng_state, save_checkpoint, set_rng_state, whole_episodes)
 from torchrl_fluid.training.config import TrainRecipeConfig, as_plain, parse
 from torchrl_fluid.training.results import TrainingRun, printable, write_results
-from torchrl_fluid.training.threads import iterate_with_threads, torch_threads
 
 CURVES = ["train/episode_return", "train/metric", "train/demo_metric", "train/loss_qvalue", "train/loss_actor",
           "train/alpha", "eval/metric"]
@@ -72,7 +71,6 @@ def train(hydra_cfg: DictConfig) -> dict:
     # ---- runtime and seeds
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
-    collect_threads = cfg.collect_torch_threads  # while the simulator steps (torchrl_fluid.training.threads)
     init_taichi(cfg.taichi.arch, num_threads=cfg.taichi.num_threads)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
@@ -129,7 +127,7 @@ def train(hydra_cfg: DictConfig) -> dict:
 
 
     def run_protocol(num_simulators, trials, label, pol, env_=eval_env, seed=cfg.evaluation.seed):
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC), torch_threads(collect_threads):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             return evaluate(env_, pol, num_simulators=num_simulators, trials=trials, seed=seed, label=label,
                             protocol=cfg.evaluation.protocol)
 
@@ -158,8 +156,7 @@ def train(hydra_cfg: DictConfig) -> dict:
     start, deadline = time.time(), time.time() + 3600.0 * cfg.train.max_wall_hours
     bar = tqdm(total=total_frames, initial=frames, unit="frames", dynamic_ncols=True, desc=f"{cfg.exp_name}/{cfg.variant}")
     t_collect = time.time()
-    # a finished run only re-evaluates; each batch is collected with collect_threads, the updates use torch_threads
-    for batch in iterate_with_threads(collector if frames < total_frames else (), collect_threads):
+    for batch in (collector if frames < total_frames else ()):  # a finished run only re-evaluates
         collect_s = time.time() - t_collect
         t0 = time.time()
         delivered = {"collector/workers": batch.shape[0] if batch.ndim == 3 else 1}

@@ -16,7 +16,7 @@ import torch
 
 from .running import Run, run_recipe, run_recipe_subprocess, scalars, steps
 
-TINY = ["experiment=tiny", "torch_threads=1", "collect_torch_threads=1"]
+TINY = ["experiment=tiny", "torch_threads=1"]
 ENV_TINY = ["env.obs_grid=[16,16]", "env.distribution.resolutions=[64]"]
 
 

@@ -15,7 +15,7 @@ import torch
 
 from .running import Run, run_recipe, scalars
 
-TINY3D = ["experiment=tiny3d", "torch_threads=1", "collect_torch_threads=1"]
+TINY3D = ["experiment=tiny3d", "torch_threads=1"]
 SMALL_SIMULATORS = ["env.obs_grid=[8,6,4]", "env.distribution.resolutions=[40]",
                     "+env.distribution.fixed.ball_radius=0.06"]
 #: MusicPlayer3D's tiny episode: 30 steps of 0.006 s hold a random script's first note (and its 0.15 s window)

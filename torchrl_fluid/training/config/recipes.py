@@ -30,7 +30,6 @@ class TrainRecipeConfig:
     variant: str
     seed: int = option(0, ge=0)
     torch_threads: int | None = option(None, ge=1)
-    collect_torch_threads: int | None = option(None, ge=1)
     taichi: TaichiConfig = section(TaichiConfig)
     resume: bool = True
     train: TrainConfig
