@@ -7,9 +7,11 @@ radii below it ("below"), the spoon parked out of the water, zero commands
 (gravity 30, stiffness 800). Prints the mean submerged fraction over the last steps against
 the density ratio (Archimedes: they are equal), and the largest error per row.
 Each row also prints the largest standard deviation of a fraction over the
-measured steps (a ball that has not settled shows a large one). The last line
-is one JSON object: ``fractions``, ``max_abs_error`` and ``max_spread`` per
-solver, resolution and start (keys like ``mpm128_above``).
+measured steps (a ball that has not settled shows a large one) and the water's
+kinetic energy per scene every ``--energy-every`` steps (a settling tank's
+falls). The last line is one JSON object: ``fractions``, ``max_abs_error``,
+``max_spread`` and ``kinetic_energy`` (step -> per scene) per solver,
+resolution and start (keys like ``mpm128_above``).
 
     python benchmarks/buoyancy2d.py                      # MPM at 64, 128, 192; SPH at 64, 96
     python benchmarks/buoyancy2d.py --solvers mpm --resolutions 64 128 --steps 400 --measure 150
@@ -33,15 +35,21 @@ def simulator(solver: str, resolution: int, scenes: int, water_depth: float):
 
 
 def measure(sim, solver: str, resolution: int, ratios: list[float], radius: float, steps: int, measure_steps: int,
-            start: str):
+            start: str, energy_every: int = 100):
     t = time.perf_counter()
-    result = floating_equilibrium(sim, ratios, radius=radius, steps=steps, measure=measure_steps, start=start)
+    result = floating_equilibrium(sim, ratios, radius=radius, steps=steps, measure=measure_steps, start=start,
+                                  energy_every=energy_every)
     seconds = time.perf_counter() - t
     cells = radius * resolution
     row = "  ".join(f"{f:.3f}" for f in result.fractions.tolist())
     print(f"{solver:<4s} {resolution:>4d}^2 {start:<8s} (radius {cells:.1f} cells)  {row}"
           f"   max |error| {result.max_abs_error:.3f}"
           f"   largest spread {result.spread.max().item():.3f}   ({seconds:.0f} s)", flush=True)
+    if result.energy is not None:
+        # the water's kinetic energy per scene after each read step: a settling tank's falls
+        trace = "  ".join(f"{t}: " + " ".join(f"{e:.1e}" for e in row.tolist())
+                          for t, row in zip(result.energy_steps, result.energy))
+        print(f"     water kinetic energy after step {trace}", flush=True)
     return result
 
 
@@ -57,25 +65,30 @@ def main() -> None:
     ap.add_argument("--starts", nargs="+", default=["surface", "above", "below"], choices=list(STARTS),
                     help="where each ball starts: on the still-water line, dropped from 0.1 above, 2 radii below")
     ap.add_argument("--water-depth", type=float, default=0.3, help="the initial pool's depth (the scenes' 0.3)")
+    ap.add_argument("--energy-every", type=int, default=100,
+                    help="print the water's kinetic energy every this many control steps (0: never)")
     args = ap.parse_args()
     init_taichi("cpu")
     print(f"machine: {os.cpu_count()} cores; radius {args.radius}; {args.steps} steps, the last {args.measure} "
           f"measured; water depth {args.water_depth}", flush=True)
     print("submerged fraction at density ratio " + "  ".join(f"{r:.3f}" for r in args.ratios), flush=True)
-    fractions, errors, spreads = {}, {}, {}
+    fractions, errors, spreads, energies = {}, {}, {}, {}
     for solver in args.solvers:
         for res in args.resolutions or DEFAULT_RESOLUTIONS[solver]:
             sim = simulator(solver, res, len(args.ratios), args.water_depth)
             for start in args.starts:
-                result = measure(sim, solver, res, args.ratios, args.radius, args.steps, args.measure, start)
+                result = measure(sim, solver, res, args.ratios, args.radius, args.steps, args.measure, start,
+                                 args.energy_every)
                 key = f"{solver}{res}_{start}"
                 fractions[key] = [round(f, 4) for f in result.fractions.tolist()]
                 errors[key] = round(result.max_abs_error, 4)
                 spreads[key] = round(result.spread.max().item(), 4)
+                energies[key] = {t: [float(f"{e:.3g}") for e in row.tolist()]
+                                 for t, row in zip(result.energy_steps, result.energy)}
     print(json.dumps({"ratios": args.ratios, "radius": args.radius, "steps": args.steps, "measure": args.measure,
                       "water_depth": args.water_depth, "starts": args.starts, "fractions": fractions,
                       "max_abs_error": errors,
-                      "max_spread": spreads}))
+                      "max_spread": spreads, "kinetic_energy": energies}))
 
 
 if __name__ == "__main__":

@@ -78,6 +78,8 @@ class FloatingEquilibrium:
     ratios: torch.Tensor  # (R,) ball/water density of each scene's ball
     fractions: torch.Tensor  # (R,) mean submerged fraction over the measured steps
     spread: torch.Tensor  # (R,) the fraction's standard deviation over them (has the ball settled?)
+    energy_steps: tuple[int, ...] = ()  # the control steps the water's kinetic energy was read after
+    energy: torch.Tensor | None = None  # (len(energy_steps), R) the water's kinetic energy, 1/2 sum m v^2
 
     @property
     def errors(self) -> torch.Tensor:
@@ -91,15 +93,17 @@ class FloatingEquilibrium:
 
 def floating_equilibrium(sim, ratios, radius: float = DEFAULT_BALL_RADIUS, steps: int = 150, measure: int = 60,
                          every: int = 3, gravity: float = 30.0, stiffness: float = 800.0,
-                         start: str = "surface") -> FloatingEquilibrium:
+                         start: str = "surface", energy_every: int = 50) -> FloatingEquilibrium:
     """Release one ball per scene at rest and measure where it floats.
 
     Scene ``i`` holds a ball of density ratio ``ratios[i]`` (all below 1, so all
     float) at the tank's centre, starting as :data:`STARTS` says; the spoon is
     parked out of the water; zero commands for ``steps`` control steps; the
     submerged fraction is averaged over the last ``measure`` steps, read every
-    ``every``. ``sim`` needs ``batch_size == len(ratios)`` and ``max_balls >= 1``;
-    it is reset.
+    ``every``. The water's kinetic energy is read every ``energy_every`` steps
+    (0: never): a tank that keeps sloshing, or whose energy grows, has no
+    equilibrium to read. ``sim`` needs ``batch_size == len(ratios)`` and
+    ``max_balls >= 1``; it is reset.
     """
     ratios = torch.as_tensor(ratios, dtype=torch.float32).flatten()
     n = ratios.numel()
@@ -109,9 +113,9 @@ def floating_equilibrium(sim, ratios, radius: float = DEFAULT_BALL_RADIUS, steps
         raise ValueError(f"ratios must lie in (0, 1) so that every ball floats; got {ratios.tolist()}")
     if start not in STARTS:
         raise ValueError(f"start must be one of {tuple(STARTS)}; got {start!r}")
-    if not 0 < measure <= steps or every < 1:
-        raise ValueError(f"need 0 < measure <= steps and every >= 1; got steps={steps}, measure={measure}, "
-                         f"every={every}")
+    if not 0 < measure <= steps or every < 1 or energy_every < 0:
+        raise ValueError(f"need 0 < measure <= steps, every >= 1 and energy_every >= 0; got steps={steps}, "
+                         f"measure={measure}, every={every}, energy_every={energy_every}")
     params = SceneParams2D.default(n, max_balls=sim.N, num_balls=1, ball_radius=radius, gravity=gravity,
                                    stiffness=stiffness)
     params.density_ratio[:, 0] = ratios
@@ -122,11 +126,21 @@ def floating_equilibrium(sim, ratios, radius: float = DEFAULT_BALL_RADIUS, steps
     params.ball_position = position
     params.spoon_pose = torch.tensor([PARKED_SPOON] * n)
     sim.reset(params)
-    fractions = []
+    fractions, energy, energy_steps = [], [], []
     for t in range(steps):
         sim.step(torch.zeros(n, 3))
         if t >= steps - measure and (steps - 1 - t) % every == 0:
             fractions.append(submerged_fractions(sim)[:, 0])
+        if energy_every and (t + 1) % energy_every == 0:
+            energy.append(water_kinetic_energy(sim))
+            energy_steps.append(t + 1)
     fr = torch.stack(fractions)
-    return FloatingEquilibrium(ratios=ratios, fractions=fr.mean(0), spread=fr.std(0, correction=0))
+    return FloatingEquilibrium(ratios=ratios, fractions=fr.mean(0), spread=fr.std(0, correction=0),
+                               energy_steps=tuple(energy_steps), energy=torch.stack(energy) if energy else None)
+
+
+def water_kinetic_energy(sim) -> torch.Tensor:
+    """(B,) kinetic energy of each scene's water, 1/2 sum m v^2 over its live particles."""
+    _, v, mask = sim.particles()
+    return 0.5 * sim.p_mass * ((v ** 2).sum(-1) * mask).sum(-1)
 
