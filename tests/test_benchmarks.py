@@ -39,3 +39,15 @@ def test_gym_vector_prints_both_modes_and_their_ratio():
     assert set(per_s) == {"vector_entry_point", "sync"} and min(per_s.values()) > 0
     assert res["num_envs"] == 2
     assert abs(res["batched_over_sync"] - per_s["vector_entry_point"] / per_s["sync"]) < 0.01
+
+
+def test_buoyancy2d_prints_fractions_errors_and_the_waters_energy():
+    res = last_json_line("buoyancy2d.py", "--solvers", "mpm", "--resolutions", "64", "--ratios", "0.4", "0.8",
+                         "--starts", "surface", "--steps", "20", "--measure", "10", "--energy-every", "10")
+    key = "mpm64_surface"
+    fractions = res["fractions"][key]
+    assert len(fractions) == 2 and all(0.0 <= f <= 1.0 for f in fractions)
+    # the largest error is the largest distance from Archimedes (fraction = density ratio)
+    assert abs(res["max_abs_error"][key] - max(abs(f - r) for f, r in zip(fractions, (0.4, 0.8)))) < 1e-3
+    energy = res["kinetic_energy"][key]
+    assert set(energy) == {"10", "20"} and all(len(e) == 2 and min(e) >= 0 for e in energy.values())

@@ -209,3 +209,8 @@ def test_floating_equilibrium_finds_archimedes_depth_of_light_balls(sim64):
     assert result.fractions.shape == (2,) and torch.equal(result.errors, result.fractions - result.ratios)
     assert result.max_abs_error < 0.08, result.fractions.tolist()
     assert (result.spread < 0.05).all(), f"not settled: {result.spread.tolist()}"
+    # the water's kinetic energy, read every 50 steps: a tank that starts hydrostatic can hold no more
+    # than the ball released settling (its weight over at most a radius of travel)
+    assert result.energy_steps == (50, 100) and result.energy.shape == (2, 2)
+    released = result.ratios * math.pi * 0.03**2 * 30.0 * 0.03
+    assert bool(((result.energy >= 0) & (result.energy < released)).all()), (result.energy, released)
