@@ -1,0 +1,76 @@
+"""Does the 2D MPM water gain energy? A kicked tank's kinetic energy against the energy put in.
+
+One scene per resolution: the hydrostatic pool of the scenes (no ball, the spoon parked out of the
+water), and at the start a disc of water just under the surface is given a downward velocity
+(``--kick``, m/s). That is the only energy put in (the pool starts at rest at its minimum of
+potential and elastic energy), so the water's kinetic energy may never exceed it: a ratio above 1
+is energy the solver made. Prints the ratio every ``--every`` control steps and its largest value per
+resolution; the last line is one JSON object (``energy_in`` and ``kinetic_over_input`` per resolution,
+step -> ratio, and ``max_over_input``).
+
+    python benchmarks/energy2d.py                                  # 64^2 and 128^2, 400 steps
+    python benchmarks/energy2d.py --resolutions 128 --cfl 0.25     # the same with half the time step
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import torch
+
+from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, init_taichi
+from torchrl_fluid.sim.scene2d.floating import PARKED_SPOON, water_kinetic_energy
+from torchrl_fluid.sim.scene2d.layout import pool_box
+
+
+def kicked_tank(resolution: int, kick: float, radius: float, cfl: float, gravity: float, stiffness: float):
+    """A reset one-scene simulator whose water disc below the surface moves down at ``kick``; and its energy."""
+    sim = MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=1, max_balls=1, cfl=cfl))
+    params = SceneParams2D.default(1, max_balls=1, num_balls=0, gravity=gravity, stiffness=stiffness)
+    params.spoon_pose = torch.tensor([PARKED_SPOON])
+    sim.reset(params)
+    _, _, _, still = pool_box(sim.cfg)
+    x, v, mask = sim.particles()
+    disc = ((x[0] - torch.tensor([0.5, still - radius])).norm(dim=1) < radius) & mask[0]
+    v[0][disc] = torch.tensor([0.0, -kick])
+    sim.v.from_torch(v.contiguous())
+    return sim, water_kinetic_energy(sim)[0].item()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 128])
+    ap.add_argument("--steps", type=int, default=400, help="control steps")
+    ap.add_argument("--every", type=int, default=50, help="read the energy every this many control steps")
+    ap.add_argument("--kick", type=float, default=1.0, help="the disc's downward speed (m/s)")
+    ap.add_argument("--radius", type=float, default=0.06, help="the kicked disc's radius (its top at the surface)")
+    ap.add_argument("--cfl", type=float, default=0.5, help="the solver's Courant number (the scenes' 0.5)")
+    ap.add_argument("--gravity", type=float, default=30.0)
+    ap.add_argument("--stiffness", type=float, default=800.0)
+    args = ap.parse_args()
+    init_taichi("cpu")
+    print(f"machine: {os.cpu_count()} cores; kick {args.kick} m/s on a disc of radius {args.radius}; "
+          f"gravity {args.gravity}, stiffness {args.stiffness}, cfl {args.cfl}", flush=True)
+    energy_in, ratios, largest = {}, {}, {}
+    for res in args.resolutions:
+        t0 = time.perf_counter()
+        sim, e0 = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness)
+        trace = {}
+        for t in range(args.steps):
+            sim.step(torch.zeros(1, 3))
+            if (t + 1) % args.every == 0:
+                trace[t + 1] = water_kinetic_energy(sim)[0].item() / e0
+        energy_in[res] = e0
+        ratios[res] = {t: round(r, 4) for t, r in trace.items()}
+        largest[res] = round(max(trace.values()), 4)
+        row = "  ".join(f"{t}: {r:.2f}" for t, r in trace.items())
+        print(f"{res:>4d}^2 ({sim.n_substeps} substeps per step)  kinetic energy / energy put in after step  {row}"
+              f"   largest {largest[res]:.2f}   ({time.perf_counter() - t0:.0f} s)", flush=True)
+    print(json.dumps({"energy_in": energy_in, "kinetic_over_input": ratios, "max_over_input": largest,
+                      "steps": args.steps, "kick": args.kick, "radius": args.radius, "cfl": args.cfl}))
+
+
+if __name__ == "__main__":
+    main()
