@@ -43,11 +43,20 @@ def test_gym_vector_prints_both_modes_and_their_ratio():
 
 def test_buoyancy2d_prints_fractions_errors_and_the_waters_energy():
     res = last_json_line("buoyancy2d.py", "--solvers", "mpm", "--resolutions", "64", "--ratios", "0.4", "0.8",
-                         "--starts", "surface", "--steps", "20", "--measure", "10", "--energy-every", "10")
+                         "--starts", "surface", "--steps", "10", "--measure", "5", "--energy-every", "5")
     key = "mpm64_surface"
     fractions = res["fractions"][key]
     assert len(fractions) == 2 and all(0.0 <= f <= 1.0 for f in fractions)
     # the largest error is the largest distance from Archimedes (fraction = density ratio)
     assert abs(res["max_abs_error"][key] - max(abs(f - r) for f, r in zip(fractions, (0.4, 0.8)))) < 1e-3
     energy = res["kinetic_energy"][key]
-    assert set(energy) == {"10", "20"} and all(len(e) == 2 and min(e) >= 0 for e in energy.values())
+    assert set(energy) == {"5", "10"} and all(len(e) == 2 and min(e) >= 0 for e in energy.values())
+
+
+def test_energy2d_prints_the_kinetic_energy_over_the_energy_put_in():
+    res = last_json_line("energy2d.py", "--resolutions", "64", "--steps", "10", "--every", "5")
+    ratios = res["kinetic_over_input"]["64"]
+    assert set(ratios) == {"5", "10"} and all(r >= 0 for r in ratios.values())
+    # a disc of radius 0.06 at 1 m/s: half its mass (its area, water density 1) times 1 m^2/s^2
+    assert abs(res["energy_in"]["64"] - 0.5 * 3.14159 * 0.06**2) < 0.15 * res["energy_in"]["64"]
+    assert res["max_over_input"]["64"] == max(ratios.values())
