@@ -3,10 +3,13 @@
 One scene per resolution: the hydrostatic pool of the scenes (no ball, the spoon parked out of the
 water), and at the start a disc of water just under the surface is given a downward velocity
 (``--kick``, m/s). That is the only energy put in (the pool starts at rest at its minimum of
-potential and elastic energy), so the water's kinetic energy may never exceed it: a ratio above 1
-is energy the solver made. Prints the ratio every ``--every`` control steps and its largest value per
-resolution; the last line is one JSON object (``energy_in`` and ``kinetic_over_input`` per resolution,
-step -> ratio, and ``max_over_input``).
+potential and elastic energy), so neither the water's kinetic energy nor its whole mechanical
+energy above the pool at rest (kinetic + m g y + the elastic energy of its pressure) may exceed it:
+a ratio above 1 is energy the solver made; an inviscid solver's numerical dissipation lowers the
+whole, and a whole far below 0 is potential energy freed by water that lost volume.
+Prints both ratios every ``--every`` control steps and the kinetic one's largest value per
+resolution; the last line is one JSON object (``energy_in``, ``kinetic_over_input`` and
+``total_over_input`` per resolution, step -> ratio, and ``max_over_input``).
 
     python benchmarks/energy2d.py                                  # 64^2 and 128^2, 400 steps
     python benchmarks/energy2d.py --resolutions 128 --cfl 0.25     # the same with half the time step
@@ -39,6 +42,17 @@ def kicked_tank(resolution: int, kick: float, radius: float, cfl: float, gravity
     return sim, water_kinetic_energy(sim)[0].item()
 
 
+def mechanical_energy(sim, gravity: float, stiffness: float) -> float:
+    """Scene 0's water: kinetic + gravitational (m g y) + elastic energy (pressure k (1 - J) over J: k (1 - J)^2 / 2
+    per unit of rest volume)."""
+    x, v, mask = sim.particles()
+    J = sim.particle_J()[0][mask[0]]
+    kinetic = 0.5 * sim.p_mass * (v[0][mask[0]] ** 2).sum()
+    potential = sim.p_mass * gravity * x[0][mask[0]][:, 1].sum()
+    elastic = sim.p_vol * 0.5 * stiffness * ((1.0 - J) ** 2).sum()
+    return float(kinetic + potential + elastic)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 128])
@@ -53,23 +67,30 @@ def main() -> None:
     init_taichi("cpu")
     print(f"machine: {os.cpu_count()} cores; kick {args.kick} m/s on a disc of radius {args.radius}; "
           f"gravity {args.gravity}, stiffness {args.stiffness}, cfl {args.cfl}", flush=True)
-    energy_in, ratios, largest = {}, {}, {}
+    energy_in, ratios, totals, largest = {}, {}, {}, {}
     for res in args.resolutions:
         t0 = time.perf_counter()
         sim, e0 = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness)
-        trace = {}
+        rest = mechanical_energy(sim, args.gravity, args.stiffness) - e0  # the pool at rest, before the kick
+        trace, total = {}, {}
         for t in range(args.steps):
             sim.step(torch.zeros(1, 3))
             if (t + 1) % args.every == 0:
                 trace[t + 1] = water_kinetic_energy(sim)[0].item() / e0
+                total[t + 1] = (mechanical_energy(sim, args.gravity, args.stiffness) - rest) / e0
         energy_in[res] = e0
         ratios[res] = {t: round(r, 4) for t, r in trace.items()}
+        totals[res] = {t: round(r, 4) for t, r in total.items()}
         largest[res] = round(max(trace.values()), 4)
         row = "  ".join(f"{t}: {r:.2f}" for t, r in trace.items())
-        print(f"{res:>4d}^2 ({sim.n_substeps} substeps per step)  kinetic energy / energy put in after step  {row}"
-              f"   largest {largest[res]:.2f}   ({time.perf_counter() - t0:.0f} s)", flush=True)
-    print(json.dumps({"energy_in": energy_in, "kinetic_over_input": ratios, "max_over_input": largest,
-                      "steps": args.steps, "kick": args.kick, "radius": args.radius, "cfl": args.cfl}))
+        row_total = "  ".join(f"{t}: {r:.2f}" for t, r in total.items())
+        print(f"{res:>4d}^2 ({sim.n_substeps} substeps per step), over the energy put in, after step\n"
+              f"   kinetic  {row}   largest {largest[res]:.2f}\n"
+              f"   all (kinetic + gravity + elastic, above the pool at rest)  {row_total}"
+              f"   ({time.perf_counter() - t0:.0f} s)", flush=True)
+    print(json.dumps({"energy_in": energy_in, "kinetic_over_input": ratios, "total_over_input": totals,
+                      "max_over_input": largest, "steps": args.steps, "kick": args.kick, "radius": args.radius,
+                      "cfl": args.cfl}))
 
 
 if __name__ == "__main__":

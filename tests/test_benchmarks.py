@@ -60,3 +60,6 @@ def test_energy2d_prints_the_kinetic_energy_over_the_energy_put_in():
     # a disc of radius 0.06 at 1 m/s: half its mass (its area, water density 1) times 1 m^2/s^2
     assert abs(res["energy_in"]["64"] - 0.5 * 3.14159 * 0.06**2) < 0.15 * res["energy_in"]["64"]
     assert res["max_over_input"]["64"] == max(ratios.values())
+    # the whole mechanical energy above the pool at rest: at most what was put in, and kinetic is part of it
+    totals = res["total_over_input"]["64"]
+    assert set(totals) == {"5", "10"} and all(ratios[t] - 0.05 <= totals[t] <= 1.05 for t in totals), (ratios, totals)
