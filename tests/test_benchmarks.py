@@ -63,3 +63,13 @@ def test_energy2d_prints_the_kinetic_energy_over_the_energy_put_in():
     # the whole mechanical energy above the pool at rest: at most what was put in, and kinetic is part of it
     totals = res["total_over_input"]["64"]
     assert set(totals) == {"5", "10"} and all(ratios[t] - 0.05 <= totals[t] <= 1.05 for t in totals), (ratios, totals)
+
+
+def test_crowding2d_prints_the_fullest_cells():
+    res = last_json_line("crowding2d.py", "--steps", "10", "--every", "5")
+    assert set(res["most_in_a_cell"]) == {"5", "10"}
+    for step, most in res["most_in_a_cell"].items():
+        # a pool of 4 particles per cell has cells of at least 4; the fullest cell's distinct positions are at most its count
+        assert all(m >= 4 for m in most)
+        assert all(0 < d <= m for d, m in zip(res["distinct_positions"][step], most))
+        assert all(c >= 0 for c in res["crowded_cells"][step])
