@@ -3,8 +3,8 @@
 Two scenes without balls, the spoon started in the water and driven by random accelerations (each
 held for 5 control steps, up to the action bounds, as in ``tests/sim/test_physics.py``'s random run).
 At rest each cell holds ``particles_per_cell^2`` particles (4); pressure comes from J, which follows the
-velocity's divergence and not where the particles are, so particles pushed together (by a body's or
-a wall's projection) are not pushed apart again, and the water loses volume. Prints, every
+velocity's divergence and not where the particles are, so particles pushed together (by the spoon's
+projection out of it) are not pushed apart again, and the water loses volume. Prints, every
 ``--every`` control steps, per scene: the cells holding more than twice the rest count, the most
 particles in one cell and how many distinct positions they sit at (particles at one position never
 part again). The last line is one JSON object (``crowded_cells``, ``most_in_a_cell`` and
