@@ -83,8 +83,9 @@ def main() -> None:
                 fractions[key] = [round(f, 4) for f in result.fractions.tolist()]
                 errors[key] = round(result.max_abs_error, 4)
                 spreads[key] = round(result.spread.max().item(), 4)
-                energies[key] = {t: [float(f"{e:.3g}") for e in row.tolist()]
-                                 for t, row in zip(result.energy_steps, result.energy)}
+                if result.energy is not None:
+                    energies[key] = {t: [float(f"{e:.3g}") for e in row.tolist()]
+                                     for t, row in zip(result.energy_steps, result.energy)}
     print(json.dumps({"ratios": args.ratios, "radius": args.radius, "steps": args.steps, "measure": args.measure,
                       "water_depth": args.water_depth, "starts": args.starts, "fractions": fractions,
                       "max_abs_error": errors,

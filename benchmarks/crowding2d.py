@@ -22,8 +22,9 @@ import os
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, init_taichi
+from torchrl_fluid.sim.scene2d.config import TABLE9_ACCELERATION_BOUNDS
 
-ACTION_BOUNDS = torch.tensor([50.0, 50.0, 150.0])  # spoon accelerations (x, y, angle), the scenes' bounds
+LOW, HIGH = (torch.tensor(b) for b in TABLE9_ACCELERATION_BOUNDS)  # spoon accelerations (x, y, angle)
 
 
 def crowding(sim, rest: int) -> list[tuple[int, int, int]]:
@@ -62,7 +63,7 @@ def main() -> None:
     command = torch.zeros(2, 3)
     for t in range(args.steps):
         if t % 5 == 0:
-            command = (torch.rand(2, 3, generator=gen) * 2 - 1) * ACTION_BOUNDS
+            command = LOW + torch.rand(2, 3, generator=gen) * (HIGH - LOW)
         sim.step(command)
         if (t + 1) % args.every == 0:
             scenes = crowding(sim, rest)

@@ -42,15 +42,15 @@ def kicked_tank(resolution: int, kick: float, radius: float, cfl: float, gravity
     return sim, water_kinetic_energy(sim)[0].item()
 
 
-def mechanical_energy(sim, gravity: float, stiffness: float) -> float:
-    """Scene 0's water: kinetic + gravitational (m g y) + elastic energy (pressure k (1 - J) over J: k (1 - J)^2 / 2
-    per unit of rest volume)."""
-    x, v, mask = sim.particles()
+def energies(sim, gravity: float, stiffness: float) -> tuple[float, float]:
+    """Scene 0's water: (kinetic, kinetic + gravitational m g y + elastic) energy; the elastic energy of the
+    pressure k (1 - J) is k (1 - J)^2 / 2 per unit of rest volume."""
+    x, _, mask = sim.particles()
     J = sim.particle_J()[0][mask[0]]
-    kinetic = 0.5 * sim.p_mass * (v[0][mask[0]] ** 2).sum()
-    potential = sim.p_mass * gravity * x[0][mask[0]][:, 1].sum()
-    elastic = sim.p_vol * 0.5 * stiffness * ((1.0 - J) ** 2).sum()
-    return float(kinetic + potential + elastic)
+    kinetic = water_kinetic_energy(sim)[0].item()
+    potential = sim.p_mass * gravity * x[0][mask[0]][:, 1].sum().item()
+    elastic = sim.p_vol * 0.5 * stiffness * ((1.0 - J) ** 2).sum().item()
+    return kinetic, kinetic + potential + elastic
 
 
 def main() -> None:
@@ -71,13 +71,13 @@ def main() -> None:
     for res in args.resolutions:
         t0 = time.perf_counter()
         sim, e0 = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness)
-        rest = mechanical_energy(sim, args.gravity, args.stiffness) - e0  # the pool at rest, before the kick
+        rest = energies(sim, args.gravity, args.stiffness)[1] - e0  # the pool at rest, before the kick
         trace, total = {}, {}
         for t in range(args.steps):
             sim.step(torch.zeros(1, 3))
             if (t + 1) % args.every == 0:
-                trace[t + 1] = water_kinetic_energy(sim)[0].item() / e0
-                total[t + 1] = (mechanical_energy(sim, args.gravity, args.stiffness) - rest) / e0
+                kinetic, whole = energies(sim, args.gravity, args.stiffness)
+                trace[t + 1], total[t + 1] = kinetic / e0, (whole - rest) / e0
         energy_in[res] = e0
         ratios[res] = {t: round(r, 4) for t, r in trace.items()}
         totals[res] = {t: round(r, 4) for t, r in total.items()}

@@ -51,6 +51,10 @@ def test_buoyancy2d_prints_fractions_errors_and_the_waters_energy():
     assert abs(res["max_abs_error"][key] - max(abs(f - r) for f, r in zip(fractions, (0.4, 0.8)))) < 1e-3
     energy = res["kinetic_energy"][key]
     assert set(energy) == {"5", "10"} and all(len(e) == 2 and min(e) >= 0 for e in energy.values())
+    # --energy-every 0 reads no energy, and says so
+    quiet = last_json_line("buoyancy2d.py", "--solvers", "mpm", "--resolutions", "64", "--ratios", "0.4", "0.8",
+                           "--starts", "surface", "--steps", "2", "--measure", "1", "--energy-every", "0")
+    assert quiet["kinetic_energy"] == {} and len(quiet["fractions"][key]) == 2
 
 
 def test_energy2d_prints_the_kinetic_energy_over_the_energy_put_in():
