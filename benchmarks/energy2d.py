@@ -28,9 +28,11 @@ from torchrl_fluid.sim.scene2d.floating import PARKED_SPOON, water_kinetic_energ
 from torchrl_fluid.sim.scene2d.layout import pool_box
 
 
-def kicked_tank(resolution: int, kick: float, radius: float, cfl: float, gravity: float, stiffness: float):
+def kicked_tank(resolution: int, kick: float, radius: float, cfl: float, gravity: float, stiffness: float,
+                crowd_relax: float):
     """A reset one-scene simulator whose water disc below the surface moves down at ``kick``; and its energy."""
-    sim = MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=1, max_balls=1, cfl=cfl))
+    sim = MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=1, max_balls=1, cfl=cfl,
+                                     crowd_relax=crowd_relax))
     params = SceneParams2D.default(1, max_balls=1, num_balls=0, gravity=gravity, stiffness=stiffness)
     params.spoon_pose = torch.tensor([PARKED_SPOON])
     sim.reset(params)
@@ -61,16 +63,19 @@ def main() -> None:
     ap.add_argument("--kick", type=float, default=1.0, help="the disc's downward speed (m/s)")
     ap.add_argument("--radius", type=float, default=0.06, help="the kicked disc's radius (its top at the surface)")
     ap.add_argument("--cfl", type=float, default=0.5, help="the solver's Courant number (the scenes' 0.5)")
+    ap.add_argument("--crowd-relax", type=float, default=MPM2DConfig.crowd_relax,
+                    help="the solver's crowding relaxation per substep (0: J from the divergence alone)")
     ap.add_argument("--gravity", type=float, default=30.0)
     ap.add_argument("--stiffness", type=float, default=800.0)
     args = ap.parse_args()
     init_taichi("cpu")
     print(f"machine: {os.cpu_count()} cores; kick {args.kick} m/s on a disc of radius {args.radius}; "
-          f"gravity {args.gravity}, stiffness {args.stiffness}, cfl {args.cfl}", flush=True)
+          f"gravity {args.gravity}, stiffness {args.stiffness}, cfl {args.cfl}, crowd_relax {args.crowd_relax}", flush=True)
     energy_in, ratios, totals, largest = {}, {}, {}, {}
     for res in args.resolutions:
         t0 = time.perf_counter()
-        sim, e0 = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness)
+        sim, e0 = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness,
+                               args.crowd_relax)
         rest = energies(sim, args.gravity, args.stiffness)[1] - e0  # the pool at rest, before the kick
         trace, total = {}, {}
         for t in range(args.steps):
@@ -90,7 +95,7 @@ def main() -> None:
               f"   ({time.perf_counter() - t0:.0f} s)", flush=True)
     print(json.dumps({"energy_in": energy_in, "kinetic_over_input": ratios, "total_over_input": totals,
                       "max_over_input": largest, "steps": args.steps, "kick": args.kick, "radius": args.radius,
-                      "cfl": args.cfl}))
+                      "cfl": args.cfl, "crowd_relax": args.crowd_relax}))
 
 
 if __name__ == "__main__":

@@ -209,6 +209,25 @@ class MPMBase:
         return v
 
     @ti.func
+    def _exchange(self, nrm, inside):
+        """Which part of a node's velocity relative to a ball the collision exchanges: a symmetric matrix.
+
+        Along the normal ``nrm`` always; a node inside the ball also exchanges
+        the up component of its tangential velocity, ``t t^T`` with ``t = e_y -
+        (e_y . n) n``: in full on the ball's sides, not at all at its top and
+        bottom, so the water's vertical push on the nodes beside the centre
+        lifts the ball while water under it still slips out sideways. A solver
+        without ``inner_lift`` exchanges along the normal only (the 3D one,
+        whose spheres of one or two cells' radius this was not measured on).
+        """
+        P = nrm.outer_product(nrm)
+        if ti.static(self.inner_lift) and inside:
+            t = -nrm[1] * nrm
+            t[1] += 1.0
+            P += t.outer_product(t)
+        return P
+
+    @ti.func
     def _couple_balls(self, b, dt, owned: ti.template()):
         """Gravity and the implicit ball/water exchange, one scene, all balls (serial).
 
@@ -250,8 +269,9 @@ class MPMBase:
                             nrm = rel / dist
                             vg = self.grid_v[b, node]
                             if (vg - V).dot(nrm) < 0.0:
-                                A += m * nrm.outer_product(nrm)
-                                rhs += m * vg.dot(nrm) * nrm
+                                P = self._exchange(nrm, dist < r)
+                                A += m * P
+                                rhs += m * (P @ vg)
                                 any_contact = 1
                 if any_contact == 1:
                     Vn = A.inverse() @ rhs
@@ -264,7 +284,7 @@ class MPMBase:
                                 nrm = rel / dist
                                 vg = self.grid_v[b, node]
                                 if (vg - V).dot(nrm) < 0.0:
-                                    vg += (Vn - vg).dot(nrm) * nrm
+                                    vg += self._exchange(nrm, dist < r) @ (Vn - vg)
                                     self.grid_v[b, node] = self._wall_bc(node, vg)
                     self.bimpulse[b, k] = self.bimpulse[b, k] + mb * (Vn - V)
                     V = Vn
@@ -285,10 +305,13 @@ class MPMBase:
         return xn, vn, Cn
 
     @ti.func
-    def _store_particle(self, b, p, x, v, C, dt):
-        """Write particle ``p``'s new state, kept inside the grid's inner box, with its new J; returns x."""
+    def _store_particle(self, b, p, x, v, C, dt, crowd_J):
+        """Write particle ``p``'s new state, kept inside the grid's inner box, with its new J; returns x.
+
+        ``crowd_J`` is the volume ratio the water mass around the particle implies (see :meth:`_next_J`).
+        """
         xn = ti.min(ti.max(x, ti.Vector(self._particle_lo)), ti.Vector(self._particle_hi))
-        Jn = self._next_J(b, p, dt, C)
+        Jn = self._next_J(b, p, dt, C, crowd_J)
         self.x[b, p] = xn
         self.v[b, p] = v
         self.C[b, p] = C
@@ -296,15 +319,28 @@ class MPMBase:
         return xn
 
     @ti.func
-    def _next_J(self, b, p, dt, new_C):
+    def _next_J(self, b, p, dt, new_C, crowd_J):
         """Particle ``p``'s volume ratio after a substep of velocity gradient ``new_C``.
 
         Water holds no tension, so J > 1 would only store a stretch that never
         acts: capping it at 1 lets separated water rejoin at zero pressure (free-
         surface behaviour). A J at or below 0.05 (20x compression) flags the
         scene as diverged (reason 3) and is held there.
+
+        J follows the velocity's divergence, not the particles' positions, so
+        particles that crowd together (merged by a body's projection, or
+        squeezed where the grid velocity's divergence misses it) would lose
+        volume unnoticed. ``crowd_J`` is the ratio the water mass on the
+        particle's stencil implies (rest mass of a node over the mass there);
+        where it is below J, J relaxes towards it by ``crowd_relax`` per
+        substep, so crowded water gets the pressure that spreads it again. It
+        only ever compresses: at a free surface, a wall or a body the stencil
+        is part empty and the mass reads low, which says nothing.
         """
         Jn = ti.min(self.J[b, p] * (1.0 + dt * new_C.trace()), 1.0)
+        excess = crowd_J + self.crowd_tolerance - Jn
+        if excess < 0.0:
+            Jn += self.crowd_relax * excess
         if not (Jn > 0.05):
             self.diverged[b] = 3
             Jn = ti.max(Jn, 0.05)

@@ -19,16 +19,23 @@ class MPM2DConfig(Scene2DConfig):
         layout: ``"owned"``, ``"atomic"`` or ``"auto"`` (owned on CPU).
         coupling_band: how far past a ball's surface, in cells, grid nodes exchange
             normal momentum with it.
+        crowd_relax: how fast, per substep, a particle's J relaxes towards the
+            volume ratio that the water mass on its stencil implies where that is
+            smaller (crowded particles; see ``MPMBase._next_J``). 0 lets J follow
+            the velocity's divergence alone.
     """
 
     layout: str = "auto"
     coupling_band: float = 0.5
+    crowd_relax: float = 0.05
+    crowd_tolerance: float = 0.1
 
     def validate(self) -> "MPM2DConfig":
         super().validate()
         need(isinstance(self.particles_per_cell, int) and 1 <= self.particles_per_cell <= 4,
              f"particles_per_cell must be an int in [1, 4]; got {self.particles_per_cell!r}")
         check_mpm_settings(self)
+        need(0.0 <= self.crowd_relax <= 1.0, f"crowd_relax must lie in [0, 1]; got {self.crowd_relax}")
         return self
 
     @property

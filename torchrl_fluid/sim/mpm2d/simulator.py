@@ -77,6 +77,10 @@ class MPMSimulator2D(MPMBase, Scenes2D):
         spacing = self.dx / cfg.particles_per_cell
         self.p_vol = spacing * spacing
         self.p_mass = self.p_vol * 1.0  # water density 1
+        self.node_rest_mass = self.dx * self.dx * 1.0  # a node's water mass at rest density
+        self.inner_lift = True  # nodes inside a ball exchange their upward push too (MPMBase._exchange)
+        self.crowd_relax = cfg.crowd_relax
+        self.crowd_tolerance = cfg.crowd_tolerance
         # Beyond this a particle crosses a cell per substep: MPM is no longer valid there.
         self.speed_limit = self.dx / self.dt
         self.min_thickness = 1.5 * self.dx
@@ -186,17 +190,19 @@ class MPMSimulator2D(MPMBase, Scenes2D):
         w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
         new_v = ti.Vector([0.0, 0.0])
         new_C = ti.Matrix([[0.0, 0.0], [0.0, 0.0]])
+        mass = 0.0  # water mass on the stencil, for the crowding check of _next_J
         for i, j in ti.static(ti.ndrange(3, 3)):
             dpos = ti.Vector([float(i), float(j)]) - fx
             g_v = self.grid_v[b, base[0] + i, base[1] + j]
             weight = w[i][0] * w[j][1]
+            mass += weight * self.grid_m[b, base[0] + i, base[1] + j]
             new_v += weight * g_v
             new_C += 4.0 * self.inv_dx * weight * g_v.outer_product(dpos)
         xn = xp + dt * new_v
         if self.grid_flag[b, base[0] + 1, base[1] + 1] == 1:  # only near a body
             xn, new_v = self._push_out_of_bodies(b, xn, new_v)
         xn, new_v, new_C = self._checked_motion(b, xp, xn, new_v, new_C)
-        xn = self._store_particle(b, p, xn, new_v, new_C, dt)
+        xn = self._store_particle(b, p, xn, new_v, new_C, dt, self.node_rest_mass / ti.max(mass, 1e-12))
         if ti.static(owned):
             self._grow_pbox(b, xn)
 

@@ -178,7 +178,7 @@ class Water3D:
             if self.grid_flag[b, base[0] + 1, base[1] + 1, base[2] + 1] == 1:
                 xn, new_v = self._push_out_of_balls(b, xn, new_v, owned)
             xn, new_v, new_C = self._checked_motion(b, xp, xn, new_v, new_C)
-            xn = self._store_particle(b, p, xn, new_v, new_C, dt)
+            xn = self._store_particle(b, p, xn, new_v, new_C, dt, 1.0)
             if ti.static(self.cfg.drain):
                 if xn[1] < self.drain_y:  # drained: the slot goes back to the spouts at compaction
                     self.alive[b, p] = 0
