@@ -147,7 +147,7 @@ def _scripted_rollout(env, steps, seed):
 @pytest.mark.parametrize("name", ["Scoop2D", "TargetedScoop2D"])
 def test_pure_reward_equals_env_reward_for_own_and_other_task(name):
     env = small_env(name)
-    roll = scripted_rollout(env, 90, seed=3)
+    roll = scripted_rollout(env, 90, seed=4)
     rewards = roll["next", "reward"]
     assert (rewards != 0).any(), "the scripted rollout should scoop something, or this test proves little"
     recomputed = env.reward_fn(roll["next"], roll["next", "task"])
@@ -159,7 +159,7 @@ def test_pure_reward_equals_env_reward_for_own_and_other_task(name):
     if name == "Scoop2D":
         other = torch.zeros(N)
         other[0] = 1.0
-    replayed = replay(env, roll["action"], seed=3, task=other)
+    replayed = replay(env, roll["action"], seed=4, task=other)
     assert torch.equal(replayed["next", "balls"], roll["next", "balls"])
     relabeled = env.reward_fn(roll["next"], other.expand(roll.shape[0], 4, N))
     assert torch.equal(relabeled, replayed["next", "reward"])
@@ -285,7 +285,7 @@ def test_task_reorder_and_trajectory_her_on_targeted_scoop():
     assert torch.equal(td["task"][:, :2], torch.ones(4, 2)) and torch.equal(td["task"][:, 2:], torch.zeros(4, 4))
     check_env_specs(tenv, seed=0, break_when_any_done="both")
     # trajectory HER with the env's own reward function: relabeled rewards are the env's rewards
-    roll = scripted_rollout(env, 90, seed=3)
+    roll = scripted_rollout(env, 90, seed=4)
     trajs = roll.transpose(0, 1).contiguous()  # (scenes, steps)
     # give each trajectory a task under which what it scooped is bad: HER should find better ones.
     # Its rewards are the env's under that task (the pure-reward test proves reward_fn == env reward).
