@@ -93,8 +93,11 @@ def test_tank_at_rest_stays_at_rest(sim64):
 
 @pytest.fixture(scope="module")
 def archimedes_run():
-    """Balls of density ratio 0.6, 0.9, 1.4 (radius 6.4 cells at 128^2) released half-submerged, at rest."""
-    sim = MPMSimulator2D(MPM2DConfig(resolution=128, batch_size=3, max_balls=1))
+    """Balls of density ratio 0.6, 0.9, 1.4 (radius 6.4 cells at 128^2) released half-submerged, at rest.
+
+    The pool is 0.16 deep (the scenes' is 0.3): deep enough for the 0.05 balls to float free of the floor,
+    with half the particles to step."""
+    sim = MPMSimulator2D(MPM2DConfig(resolution=128, batch_size=3, max_balls=1, water_depth=0.16))
     r = 0.05
     params = SceneParams2D.default(3, max_balls=1, num_balls=1, ball_radius=r)
     params.density_ratio = torch.tensor([[0.6], [0.9], [1.4]])
@@ -137,7 +140,8 @@ def test_archimedes_denser_floater_sits_lower(archimedes_run):
     sim, ys, fr = archimedes_run
     f06, f09 = fr[:, 0].mean().item(), fr[:, 1].mean().item()
     assert f09 > f06 + 0.15, (f06, f09)
-    assert f09 < 1.0 and ys[:, 1].mean() > ys[:, 2].mean() + 0.1, "the 0.9 ball must float, not sink"
+    # floating, its centre is 0.03 under a surface 0.16 over the floor, 0.08 above the sunk ball's (0.05 up)
+    assert f09 < 1.0 and ys[:, 1].mean() > ys[:, 2].mean() + 0.05, "the 0.9 ball must float, not sink"
 
 
 def test_free_fall_matches_g_t2_over_2():
