@@ -22,6 +22,7 @@ from torchrl_fluid.sim import init_taichi
 LONGEST_FIRST = (
     "tests/recipes/test_recipes.py",
     "tests/recipes/test_recipes3d.py",
+    "tests/sim/test_floating_mpm.py",
     "tests/sim/test_physics.py",
     "tests/envs/test_scoop_envs.py",
     "tests/sim/test_sph_physics.py",
@@ -30,6 +31,7 @@ LONGEST_FIRST = (
     "tests/training/test_ray_collector.py",
     "tests/transforms/test_residual_action.py",
     "tests/metarl/test_learning.py",
+    "tests/sim/test_floating_sph.py",
     "tests/sim/test_scoop_and_ranges.py",
     "tests/test_benchmarks.py",
     "tests/envs/test_gym_scripted_render.py",

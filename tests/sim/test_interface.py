@@ -243,6 +243,8 @@ def test_commands_are_clipped_to_table9_bounds(solver):
         (dict(water_depth=0.95), r"water_depth must lie in \[0, 0.8\]"),
         (dict(spoon_velocity_bounds=((1, 1, 1), (0, 0, 0))), "spoon_velocity_bounds"),
         (dict(on_divergence="ignore"), "on_divergence"),
+        (dict(crowd_relax=1.5), r"crowd_relax must lie in \[0, 1\]; got 1.5"),
+        (dict(crowd_tolerance=-0.1), r"crowd_tolerance must lie in \[0, 1\]; got -0.1"),
     ],
 )
 def test_bad_config_raises(kw, match):

@@ -23,6 +23,8 @@ class MPM2DConfig(Scene2DConfig):
             volume ratio that the water mass on its stencil implies where that is
             smaller (crowded particles; see ``MPMBase._next_J``). 0 lets J follow
             the velocity's divergence alone.
+        crowd_tolerance: how far below J that implied ratio must be before J
+            follows it (the stencil's sampling noise in settled water).
     """
 
     layout: str = "auto"
@@ -36,6 +38,7 @@ class MPM2DConfig(Scene2DConfig):
              f"particles_per_cell must be an int in [1, 4]; got {self.particles_per_cell!r}")
         check_mpm_settings(self)
         need(0.0 <= self.crowd_relax <= 1.0, f"crowd_relax must lie in [0, 1]; got {self.crowd_relax}")
+        need(0.0 <= self.crowd_tolerance <= 1.0, f"crowd_tolerance must lie in [0, 1]; got {self.crowd_tolerance}")
         return self
 
     @property
