@@ -338,9 +338,10 @@ class MPMBase:
         is part empty and the mass reads low, which says nothing.
         """
         Jn = ti.min(self.J[b, p] * (1.0 + dt * new_C.trace()), 1.0)
-        excess = crowd_J + self.crowd_tolerance - Jn
-        if excess < 0.0:
-            Jn += self.crowd_relax * excess
+        if ti.static(self.crowd_relax > 0.0):
+            excess = crowd_J + self.crowd_tolerance - Jn
+            if excess < 0.0:
+                Jn += self.crowd_relax * excess
         if not (Jn > 0.05):
             self.diverged[b] = 3
             Jn = ti.max(Jn, 0.05)

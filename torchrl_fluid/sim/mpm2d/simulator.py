@@ -195,7 +195,8 @@ class MPMSimulator2D(MPMBase, Scenes2D):
             dpos = ti.Vector([float(i), float(j)]) - fx
             g_v = self.grid_v[b, base[0] + i, base[1] + j]
             weight = w[i][0] * w[j][1]
-            mass += weight * self.grid_m[b, base[0] + i, base[1] + j]
+            if ti.static(self.crowd_relax > 0.0):
+                mass += weight * self.grid_m[b, base[0] + i, base[1] + j]
             new_v += weight * g_v
             new_C += 4.0 * self.inv_dx * weight * g_v.outer_product(dpos)
         xn = xp + dt * new_v
