@@ -70,7 +70,8 @@ def main() -> None:
     args = ap.parse_args()
     init_taichi("cpu")
     print(f"machine: {os.cpu_count()} cores; kick {args.kick} m/s on a disc of radius {args.radius}; "
-          f"gravity {args.gravity}, stiffness {args.stiffness}, cfl {args.cfl}, crowd_relax {args.crowd_relax}", flush=True)
+          f"gravity {args.gravity}, stiffness {args.stiffness}, cfl {args.cfl}, crowd_relax {args.crowd_relax}",
+          flush=True)
     energy_in, ratios, totals, largest = {}, {}, {}, {}
     for res in args.resolutions:
         t0 = time.perf_counter()

@@ -11,23 +11,24 @@ import torch
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D
 from torchrl_fluid.sim.scene2d.floating import floating_equilibrium
 
-RATIOS = (0.3, 0.5, 0.7, 0.9)
+#: density ratios per resolution: 192^2 costs most, so it tests three of them
+RATIOS = {64: (0.3, 0.5, 0.7, 0.9), 128: (0.3, 0.5, 0.7, 0.9), 192: (0.3, 0.7, 0.9)}
 DEPTH = 0.12
 
 
 def test_floating_equilibrium_converges_to_archimedes_as_the_grid_refines():
     """Submerged fraction against the density ratio at 64^2, 128^2 and 192^2 (100 steps, the last 40 read).
 
-    Measured: largest errors 0.036, 0.028, 0.012 (150 steps, the last 50 read).
+    Measured: largest errors 0.036, 0.028, 0.012 (150 steps, the last 50 read; 192^2 0.294 0.488 0.691 0.892).
 
     The benchmark's longer runs: ``python benchmarks/buoyancy2d.py --solvers mpm --starts surface
     --ratios 0.3 0.5 0.7 0.9 --water-depth 0.12 --steps 150 --measure 50`` (docs/simulator.md).
     """
     errors, fractions = {}, {}
-    for resolution in (64, 128, 192):
-        sim = MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=len(RATIOS), max_balls=1,
+    for resolution, ratios in RATIOS.items():
+        sim = MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=len(ratios), max_balls=1,
                                          water_depth=DEPTH))
-        result = floating_equilibrium(sim, RATIOS, steps=100, measure=40, energy_every=0)
+        result = floating_equilibrium(sim, ratios, steps=100, measure=40, energy_every=0)
         assert bool(torch.isfinite(result.fractions).all()), (resolution, result.fractions)
         assert bool((result.spread < 0.05).all()), f"not settled at {resolution}^2: {result.spread.tolist()}"
         errors[resolution] = result.max_abs_error

@@ -15,7 +15,8 @@ end) in one of two memory layouts:
 The phases, the water/ball coupling, the particle checks and the J update are
 written here once over ``DIM`` dimensions: Taichi unrolls the dimension at
 compile time. The host sets ``DIM``, ``grid_shape``, ``B``, ``P``, ``N``,
-``dx``, ``inv_dx``, ``p_vol``, ``p_mass``, ``coupling_band``, ``speed_limit``,
+``dx``, ``inv_dx``, ``p_vol``, ``p_mass``, ``coupling_band``, ``inner_lift``,
+``crowd_relax``, ``crowd_tolerance``, ``speed_limit``,
 ``layout``, ``n_substeps``, ``dt`` and ``_particle_lo``/``_particle_hi`` (the
 box particles are kept in), calls :meth:`_alloc_water`, and provides the
 funcs ``_p2g(b, p, dt, owned)``, ``_g2p(b, p, dt, owned)``,
@@ -332,10 +333,13 @@ class MPMBase:
         squeezed where the grid velocity's divergence misses it) would lose
         volume unnoticed. ``crowd_J`` is the ratio the water mass on the
         particle's stencil implies (rest mass of a node over the mass there);
-        where it is below J, J relaxes towards it by ``crowd_relax`` per
-        substep, so crowded water gets the pressure that spreads it again. It
-        only ever compresses: at a free surface, a wall or a body the stencil
-        is part empty and the mass reads low, which says nothing.
+        where it is below J by more than ``crowd_tolerance``, J relaxes towards
+        it (plus that tolerance) by ``crowd_relax`` per substep, so crowded
+        water gets the pressure that spreads it again. It only ever compresses:
+        at a free surface, a wall or a body the stencil is part empty and the
+        mass reads low, which says nothing; the tolerance keeps the stencil's
+        sampling noise from compressing (and so expanding) settled water.
+        ``crowd_relax`` 0 compiles the check out.
         """
         Jn = ti.min(self.J[b, p] * (1.0 + dt * new_C.trace()), 1.0)
         if ti.static(self.crowd_relax > 0.0):

@@ -95,7 +95,8 @@ class MPMSimulator3D(Water3D, Balls3D, Spouts3D, MPMBase, BatchedScenes):
         self._nb, self._sb, self._kb = max(self.N, 1), max(self.S, 1), max(self.K, 1)
         self.coupling_band = cfg.coupling_band * self.dx
         self.inner_lift = False  # normal-only exchange inside the balls too (see MPMBase._exchange)
-        self.crowd_relax, self.crowd_tolerance = 0.0, 0.0  # the crowding check of MPMBase._next_J is 2D only (its G2P passes crowd_J 1)
+        # the crowding check of MPMBase._next_J is 2D only (this G2P passes crowd_J 1)
+        self.crowd_relax, self.crowd_tolerance = 0.0, 0.0
         # particles stay a cell inside the grid (their 3x3x3 stencils stay on it), ball centres inside it
         self._particle_lo = [self.dx] * 3
         self._particle_hi = [(n - 2) * self.dx for n in self.grid_shape]
