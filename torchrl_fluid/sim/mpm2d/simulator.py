@@ -9,15 +9,21 @@ one spoon driven by acceleration commands (the paper's section 3.2).
 Coupling (grid boundary condition with momentum exchange):
 
 * after the grid update, every grid node inside a body whose fluid moves into
-  it gets the body's normal velocity; the spoon is kinematic and reports the
-  reaction, the balls take the momentum. Because a disc's normal passes
-  through its centre, the ball/water exchange is linear only, and it is
-  solved implicitly (an inelastic collision between the ball and the nodes it
-  touches), which stays stable for light balls among heavy water;
+  it gets the body's normal velocity (nodes inside a ball also the upward part
+  of its tangential velocity, so the water's vertical push beside the centre
+  lifts it); the spoon is kinematic and reports the reaction, the balls take
+  the momentum. Because a disc's normal passes through its centre, the
+  ball/water exchange is linear only, and it is solved implicitly (an
+  inelastic collision between the ball and the nodes it touches), which stays
+  stable for light balls among heavy water;
 * in G2P, particles that ended inside a body are projected to its surface and
   lose their inward relative velocity, so no water leaks through the spoon;
 * ball/ball, ball/wall and ball/spoon contacts are impulses with Coulomb
   friction and positional projection.
+
+Crowded particles (more water mass on a particle's stencil than its J says)
+relax J towards the volume that mass implies, so the water keeps its volume
+(``MPM2DConfig.crowd_relax``, ``MPMBase._next_J``).
 
 Two memory layouts run the same physics:
 
