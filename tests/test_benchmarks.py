@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from torchrl_fluid.sim import MPM2DConfig
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -58,8 +60,8 @@ def test_buoyancy2d_prints_fractions_errors_and_the_waters_energy():
 
 
 def test_energy2d_prints_the_kinetic_energy_over_the_energy_put_in():
-    res = last_json_line("energy2d.py", "--resolutions", "64", "--steps", "10", "--every", "5", "--crowd-relax", "0.02")
-    assert res["crowd_relax"] == 0.02
+    res = last_json_line("energy2d.py", "--resolutions", "64", "--steps", "10", "--every", "5")
+    assert res["crowd_relax"] == MPM2DConfig.crowd_relax
     ratios = res["kinetic_over_input"]["64"]
     assert set(ratios) == {"5", "10"} and all(r >= 0 for r in ratios.values())
     # a disc of radius 0.06 at 1 m/s: half its mass (its area, water density 1) times 1 m^2/s^2

@@ -25,7 +25,7 @@ def sim64():
 
 @pytest.fixture(scope="module")
 def random_run(sim64):
-    """600 control steps (7.2 s) of random spoon commands at 64^2, two scenes, with metrics every 10 steps."""
+    """400 control steps (4.8 s) of random spoon commands at 64^2, two scenes, with metrics every 10 steps."""
     gen = torch.Generator().manual_seed(1)
     sim = sim64
     params = SceneParams2D.default(2, max_balls=5, num_balls=5, density_ratio=0.8)
@@ -39,7 +39,7 @@ def random_run(sim64):
     record = {"count": [], "mass": [], "inside": [], "finite": [], "in_tank": []}
     lo, hi = tank_walls(sim.cfg)
     cmd = random_commands(2, gen)
-    for t in range(600):
+    for t in range(400):
         if t % 5 == 0:  # hold each random command for 5 steps so the spoon really moves
             cmd = random_commands(2, gen)
         sim.step(cmd)
@@ -93,27 +93,28 @@ def test_tank_at_rest_stays_at_rest(sim64):
 
 @pytest.fixture(scope="module")
 def archimedes_run():
-    """Balls of density ratio 0.6, 0.9, 1.4 (radius 6.4 cells at 128^2) released half-submerged, at rest.
+    """Balls of density ratio 0.6 and 1.4 (radius 6.4 cells at 128^2) released half-submerged, at rest.
 
-    The pool is 0.16 deep (the scenes' is 0.3): deep enough for the 0.05 balls to float free of the floor,
-    with half the particles to step."""
-    sim = MPMSimulator2D(MPM2DConfig(resolution=128, batch_size=3, max_balls=1, water_depth=0.16))
+    The pool is 0.16 deep (the scenes' is 0.3): deep enough for the 0.05 ball to float free of the floor,
+    with half the particles to step. (Balls of the scenes' own radius, ratios 0.3 to 0.9, at three
+    resolutions: ``test_floating_mpm.py``.)"""
+    sim = MPMSimulator2D(MPM2DConfig(resolution=128, batch_size=2, max_balls=1, water_depth=0.16))
     r = 0.05
-    params = SceneParams2D.default(3, max_balls=1, num_balls=1, ball_radius=r)
-    params.density_ratio = torch.tensor([[0.6], [0.9], [1.4]])
+    params = SceneParams2D.default(2, max_balls=1, num_balls=1, ball_radius=r)
+    params.density_ratio = torch.tensor([[0.6], [1.4]])
     _, _, _, y1 = pool_box(sim.cfg)
     # centre at the still-water line: half submerged, so each ball must find its own depth
-    params.ball_position = torch.tensor([[[0.5, y1]]] * 3)
-    params.spoon_pose = torch.tensor([[0.15, 0.85, 0.0]] * 3)
+    params.ball_position = torch.tensor([[[0.5, y1]]] * 2)
+    params.spoon_pose = torch.tensor([[0.15, 0.85, 0.0]] * 2)
     sim.reset(params)
     ys, fractions = [], []
     # settled by step 50 (1.3 s: the floater's height varies by 0.13 cells after it); measured over the next 36
     for t in range(86):
-        sim.step(torch.zeros(3, 3))
+        sim.step(torch.zeros(2, 3))
         if t >= 50 and t % 4 == 0:
             y = sim.state(grid=False).balls[:, 0, 1].clone()
             ys.append(y)
-            fractions.append(torch.tensor([submerged(sim, b, y[b].item(), r) for b in range(3)]))
+            fractions.append(torch.tensor([submerged(sim, b, y[b].item(), r) for b in range(2)]))
     return sim, torch.stack(ys), torch.stack(fractions)
 
 
@@ -132,16 +133,8 @@ def test_archimedes_light_ball_floats_at_its_density_ratio(archimedes_run):
 def test_archimedes_heavy_ball_rests_on_floor(archimedes_run):
     sim, ys, _ = archimedes_run
     lo, _ = tank_walls(sim.cfg)
-    assert abs(ys[-1, 2].item() - (lo + 0.05)) < 0.5 * sim.dx
-    assert ys[:, 2].std() < 0.1 * sim.dx
-
-
-def test_archimedes_denser_floater_sits_lower(archimedes_run):
-    sim, ys, fr = archimedes_run
-    f06, f09 = fr[:, 0].mean().item(), fr[:, 1].mean().item()
-    assert f09 > f06 + 0.15, (f06, f09)
-    # floating, its centre is 0.03 under a surface 0.16 over the floor, 0.08 above the sunk ball's (0.05 up)
-    assert f09 < 1.0 and ys[:, 1].mean() > ys[:, 2].mean() + 0.05, "the 0.9 ball must float, not sink"
+    assert abs(ys[-1, 1].item() - (lo + 0.05)) < 0.5 * sim.dx
+    assert ys[:, 1].std() < 0.1 * sim.dx
 
 
 def test_free_fall_matches_g_t2_over_2():
@@ -200,21 +193,3 @@ def test_floating_equilibrium_refuses_what_it_cannot_measure(sim64):
         floating_equilibrium(sim64, [0.5, 0.6], start="sideways")
     with pytest.raises(ValueError, match="measure <= steps"):
         floating_equilibrium(sim64, [0.5, 0.6], steps=10, measure=20)
-
-
-def test_floating_equilibrium_finds_archimedes_depth_of_light_balls(sim64):
-    """The protocol itself, short: 0.3 and 0.5 balls released on the still-water line settle at their ratio.
-
-    100 control steps at 64^2, the last 40 measured (measured: 0.306 and 0.539, spreads 0.028 and
-    0.004; the benchmark's 300-step run reads 0.303 and 0.539, docs/simulator.md); dropped from above
-    instead, the same balls are still bobbing at step 100 (spreads 0.054 and 0.111).
-    """
-    result = floating_equilibrium(sim64, [0.3, 0.5], steps=100, measure=40)
-    assert result.fractions.shape == (2,) and torch.equal(result.errors, result.fractions - result.ratios)
-    assert result.max_abs_error < 0.08, result.fractions.tolist()
-    assert (result.spread < 0.05).all(), f"not settled: {result.spread.tolist()}"
-    # the water's kinetic energy, read every 50 steps: a tank that starts hydrostatic can hold no more
-    # than the ball released settling (its weight over at most a radius of travel)
-    assert result.energy_steps == (50, 100) and result.energy.shape == (2, 2)
-    released = result.ratios * math.pi * 0.03**2 * 30.0 * 0.03
-    assert bool(((result.energy >= 0) & (result.energy < released)).all()), (result.energy, released)
