@@ -44,19 +44,21 @@ def test_gym_vector_prints_both_modes_and_their_ratio():
 
 
 def test_buoyancy2d_prints_fractions_errors_and_the_waters_energy():
-    res = last_json_line("buoyancy2d.py", "--solvers", "mpm", "--resolutions", "64", "--ratios", "0.4", "0.8",
-                         "--starts", "surface", "--steps", "10", "--measure", "5", "--energy-every", "5")
+    # the simulator of test_floating_mpm's 64^2 part (4 scenes, a 0.12 pool): compiled once for both
+    ratios = ("0.3", "0.5", "0.7", "0.9")
+    same = ("--solvers", "mpm", "--resolutions", "64", "--ratios", *ratios, "--water-depth", "0.12",
+            "--starts", "surface")
+    res = last_json_line("buoyancy2d.py", *same, "--steps", "10", "--measure", "5", "--energy-every", "5")
     key = "mpm64_surface"
     fractions = res["fractions"][key]
-    assert len(fractions) == 2 and all(0.0 <= f <= 1.0 for f in fractions)
+    assert len(fractions) == 4 and all(0.0 <= f <= 1.0 for f in fractions)
     # the largest error is the largest distance from Archimedes (fraction = density ratio)
-    assert abs(res["max_abs_error"][key] - max(abs(f - r) for f, r in zip(fractions, (0.4, 0.8)))) < 1e-3
+    assert abs(res["max_abs_error"][key] - max(abs(f - float(r)) for f, r in zip(fractions, ratios))) < 1e-3
     energy = res["kinetic_energy"][key]
-    assert set(energy) == {"5", "10"} and all(len(e) == 2 and min(e) >= 0 for e in energy.values())
+    assert set(energy) == {"5", "10"} and all(len(e) == 4 and min(e) >= 0 for e in energy.values())
     # --energy-every 0 reads no energy, and says so
-    quiet = last_json_line("buoyancy2d.py", "--solvers", "mpm", "--resolutions", "64", "--ratios", "0.4", "0.8",
-                           "--starts", "surface", "--steps", "2", "--measure", "1", "--energy-every", "0")
-    assert quiet["kinetic_energy"] == {} and len(quiet["fractions"][key]) == 2
+    quiet = last_json_line("buoyancy2d.py", *same, "--steps", "2", "--measure", "1", "--energy-every", "0")
+    assert quiet["kinetic_energy"] == {} and len(quiet["fractions"][key]) == 4
 
 
 def test_energy2d_prints_the_kinetic_energy_over_the_energy_put_in():
