@@ -24,35 +24,21 @@ import time
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, MPMSimulator2D, SceneParams2D, init_taichi
-from torchrl_fluid.sim.scene2d.floating import PARKED_SPOON, water_kinetic_energy
-from torchrl_fluid.sim.scene2d.layout import pool_box
+from torchrl_fluid.sim.scene2d.energy import kick_water_disc, water_kinetic_energy, water_mechanical_energy
+from torchrl_fluid.sim.scene2d.floating import PARKED_SPOON
 
 
 def kicked_tank(resolution: int, kick: float, radius: float, cfl: float, gravity: float, stiffness: float,
                 crowd_relax: float):
-    """A reset one-scene simulator whose water disc below the surface moves down at ``kick``; and its energy."""
+    """A reset one-scene simulator whose water disc below the surface moves down at ``kick``; the energy that put
+    in, and the mechanical energy of the pool at rest before it."""
     sim = MPMSimulator2D(MPM2DConfig(resolution=resolution, batch_size=1, max_balls=1, cfl=cfl,
                                      crowd_relax=crowd_relax))
     params = SceneParams2D.default(1, max_balls=1, num_balls=0, gravity=gravity, stiffness=stiffness)
     params.spoon_pose = torch.tensor([PARKED_SPOON])
     sim.reset(params)
-    _, _, _, still = pool_box(sim.cfg)
-    x, v, mask = sim.particles()
-    disc = ((x[0] - torch.tensor([0.5, still - radius])).norm(dim=1) < radius) & mask[0]
-    v[0][disc] = torch.tensor([0.0, -kick])
-    sim.v.from_torch(v.contiguous())
-    return sim, water_kinetic_energy(sim)[0].item()
-
-
-def energies(sim, gravity: float, stiffness: float) -> tuple[float, float]:
-    """Scene 0's water: (kinetic, kinetic + gravitational m g y + elastic) energy; the elastic energy of the
-    pressure k (1 - J) is k (1 - J)^2 / 2 per unit of rest volume."""
-    x, _, mask = sim.particles()
-    J = sim.particle_J()[0][mask[0]]
-    kinetic = water_kinetic_energy(sim)[0].item()
-    potential = sim.p_mass * gravity * x[0][mask[0]][:, 1].sum().item()
-    elastic = sim.p_vol * 0.5 * stiffness * ((1.0 - J) ** 2).sum().item()
-    return kinetic, kinetic + potential + elastic
+    rest = water_mechanical_energy(sim, gravity, stiffness)[0].item()  # the pool at rest, before the kick
+    return sim, kick_water_disc(sim, kick, radius)[0].item(), rest
 
 
 def main() -> None:
@@ -75,14 +61,14 @@ def main() -> None:
     energy_in, ratios, totals, largest = {}, {}, {}, {}
     for res in args.resolutions:
         t0 = time.perf_counter()
-        sim, e0 = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness,
-                               args.crowd_relax)
-        rest = energies(sim, args.gravity, args.stiffness)[1] - e0  # the pool at rest, before the kick
+        sim, e0, rest = kicked_tank(res, args.kick, args.radius, args.cfl, args.gravity, args.stiffness,
+                                     args.crowd_relax)
         trace, total = {}, {}
         for t in range(args.steps):
             sim.step(torch.zeros(1, 3))
             if (t + 1) % args.every == 0:
-                kinetic, whole = energies(sim, args.gravity, args.stiffness)
+                kinetic = water_kinetic_energy(sim)[0].item()
+                whole = water_mechanical_energy(sim, args.gravity, args.stiffness)[0].item()
                 trace[t + 1], total[t + 1] = kinetic / e0, (whole - rest) / e0
         energy_in[res] = e0
         ratios[res] = {t: round(r, 4) for t, r in trace.items()}

@@ -21,7 +21,8 @@ DEPTH = 0.12
 def test_floating_equilibrium_converges_to_archimedes_as_the_grid_refines():
     """Submerged fraction against the density ratio at 64^2, 128^2 and 192^2 (100 steps, the last 40 read).
 
-    Measured: largest errors 0.036, 0.028, 0.012 (150 steps, the last 50 read).
+    Measured here: largest errors 0.038, 0.029, 0.013 (spreads at most 0.015, 0.039, 0.040); the benchmark's
+    150 steps, the last 50 read, give 0.036, 0.028, 0.012.
 
     The benchmark's longer runs: ``python benchmarks/buoyancy2d.py --solvers mpm --starts surface
     --ratios 0.3 0.5 0.7 0.9 --water-depth 0.12 --steps 150 --measure 50`` (docs/simulator.md).
@@ -46,4 +47,4 @@ def test_floating_equilibrium_converges_to_archimedes_as_the_grid_refines():
         fractions[resolution] = [round(f, 3) for f in result.fractions.tolist()]
     assert errors[64] < 0.1, fractions
     assert errors[128] < 0.08 and errors[192] < 0.08, fractions
-    assert errors[192] < errors[64], ("no better at 192^2 than at 64^2", fractions)
+    assert errors[64] > errors[128] > errors[192], ("the error does not shrink as the grid refines", fractions)

@@ -209,7 +209,10 @@ class MPMSimulator2D(MPMBase, Scenes2D):
         if self.grid_flag[b, base[0] + 1, base[1] + 1] == 1:  # only near a body
             xn, new_v = self._push_out_of_bodies(b, xn, new_v)
         xn, new_v, new_C = self._checked_motion(b, xp, xn, new_v, new_C)
-        xn = self._store_particle(b, p, xn, new_v, new_C, dt, self.node_rest_mass / ti.max(mass, 1e-12))
+        crowd_J = 1.0
+        if ti.static(self.crowd_relax > 0.0):
+            crowd_J = self.node_rest_mass / ti.max(mass, 1e-12)
+        xn = self._store_particle(b, p, xn, new_v, new_C, dt, crowd_J)
         if ti.static(owned):
             self._grow_pbox(b, xn)
 

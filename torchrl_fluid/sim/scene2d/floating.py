@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import torch
 
+from .energy import water_kinetic_energy
 from .layout import pool_box, submerged_fraction, tank_walls
 from .params import DEFAULT_BALL_RADIUS, SceneParams2D
 
@@ -137,10 +138,3 @@ def floating_equilibrium(sim, ratios, radius: float = DEFAULT_BALL_RADIUS, steps
     fr = torch.stack(fractions)
     return FloatingEquilibrium(ratios=ratios, fractions=fr.mean(0), spread=fr.std(0, correction=0),
                                energy_steps=tuple(energy_steps), energy=torch.stack(energy) if energy else None)
-
-
-def water_kinetic_energy(sim) -> torch.Tensor:
-    """(B,) kinetic energy of each scene's water, 1/2 sum m v^2 over its live particles."""
-    _, v, mask = sim.particles()
-    return 0.5 * sim.p_mass * ((v ** 2).sum(-1) * mask).sum(-1)
-
