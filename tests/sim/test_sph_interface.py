@@ -165,3 +165,82 @@ def test_viscosity_damps_and_vorticity_confinement_feeds_a_vortex(sim):
     ke = [(v[b][m[b]] ** 2).sum().item() for b in range(3)]
     assert ke[1] < 0.9 * ke[0], ke
     assert ke[2] > 1.1 * ke[0], ke
+
+
+def test_each_scene_takes_the_largest_substep_its_own_limits_allow(sim):
+    """Per-scene time steps: each scene's dt meets its own sound (CFL), force and viscous limits, one
+    substep fewer would break one of them, and every scene still advances by one control step."""
+    p = params(stiffness=800.0)
+    p.stiffness = torch.tensor([500.0, 1000.0, 800.0])
+    p.gravity = torch.tensor([30.0, 50.0, 40.0])
+    p.viscosity = torch.tensor([0.0, 0.02, 0.004])
+    sim.reset(p)
+    cfg, h = sim.cfg, sim.h
+    n = sim.scene_substeps()
+    assert n[1] == sim.n_substeps and n[0] < n[2] < n[1]  # the config's maxima bound the stiffest scene's
+
+    def worst(steps):
+        dt = cfg.control_dt / steps.double()
+        c = p.stiffness.double().sqrt()
+        nu = p.viscosity.double() + cfg.artificial_viscosity * h * c / 8.0
+        return torch.stack([dt * (c + cfg.reference_speed) / (cfg.cfl * h),
+                            dt / (0.25 * (h / p.gravity.double()).sqrt()),
+                            dt / (0.125 * h * h / nu)]).amax(0)  # <= 1: every limit met
+
+    assert (worst(n) <= 1 + 1e-9).all() and (worst(n - 1) > 1).all()
+    t0 = sim.state(grid=False).time.clone()
+    sim.step(torch.zeros(3, 3))
+    torch.testing.assert_close(sim.state(grid=False).time - t0, torch.full((3,), cfg.control_dt), rtol=1e-5, atol=0)
+    fixed = SPH2DConfig(**SPH_CFG, per_scene_substeps=False).scene_substeps(p.stiffness, p.gravity, p.viscosity)
+    assert (fixed == sim.n_substeps).all()
+
+
+def test_neighbour_lists_hold_every_pair_within_the_support_until_rebuilt(sim):
+    """The Verlet lists: built from everything within 2h + skin, and, while nothing has moved half a skin
+    (water) or the water plus the body a whole skin, every pair within 2h is in them, and once either has,
+    the next substep rebuilds them; under a fast spoon that happens, though far less often than every
+    substep."""
+    sim.reset(params(), generator=torch.Generator().manual_seed(1))
+    gen = torch.Generator().manual_seed(1)
+    P, B0, two_h, skin = sim.P, sim.BALL0, sim.support, sim.skin
+    checked = stale_seen = 0
+    for t in range(12):
+        sim.step((torch.rand(3, 3, generator=gen) * 2 - 1) * torch.tensor([50.0, 50.0, 150.0]))
+        pos, live = sim.pos.to_torch(), sim.live.to_torch() == 1
+        ref = sim.pos_ref.to_torch()
+        cand, n_cand = sim.cand.to_torch(), sim.n_cand.to_torch()
+        bcand, n_bcand = sim.bcand.to_torch(), sim.n_bcand.to_torch()
+        n_part = sim.n_part.to_torch()
+        mw, mb = sim.moved_water.to_torch().sqrt(), sim.moved_body.to_torch().sqrt()
+        for b in range(3):
+            slots = torch.arange(sim.T)
+            others = (slots < n_part[b]) | (live[b] & (slots >= P))  # water and live boundary particles
+            idx = torch.nonzero(others).squeeze(1)
+            lists = [set(cand[b, i, : n_cand[b, i]].tolist()) for i in range(int(n_part[b]))]
+            # at build time: exactly the particles within 2h + skin
+            d_ref = torch.cdist(ref[b, : int(n_part[b])].double(), ref[b, idx].double())
+            for i in range(0, int(n_part[b]), 7):
+                built = set(idx[(d_ref[i] < two_h + skin) & (idx != i)].tolist())
+                assert lists[i] == built, (b, i)
+            if max(2 * mw[b], mw[b] + mb[b]) < skin:  # not stale: every pair within 2h is listed
+                d = torch.cdist(pos[b, : int(n_part[b])].double(), pos[b, idx].double())
+                for i in range(int(n_part[b])):
+                    near = set(idx[(d[i] < two_h) & (idx != i)].tolist())
+                    assert near <= lists[i], (b, i, near - lists[i])
+                bodies = torch.nonzero(live[b, B0:]).squeeze(1)
+                db = torch.cdist(pos[b, B0 + bodies].double(), pos[b, : int(n_part[b])].double())
+                for r, j in enumerate(bodies.tolist()):
+                    near = set(torch.nonzero(db[r] < two_h).squeeze(1).tolist())
+                    assert near <= set(bcand[b, j, : n_bcand[b, j]].tolist()), (b, j)
+                checked += 1
+        # and once they might miss a pair, the next substep rebuilds them (it may also for the bodies' move
+        # at its start)
+        stale = torch.maximum(2 * mw, mw + mb) >= skin
+        before = sim.builds.to_torch()
+        sim._k_substep(0)
+        rebuilt = sim.builds.to_torch() - before
+        assert (rebuilt >= stale.int()).all() and (rebuilt <= 1).all(), (t, stale, rebuilt)
+        stale_seen += int(stale.sum())
+    builds = sim.builds.to_torch()
+    assert checked >= 6 and stale_seen >= 1
+    assert (builds > 2).all() and (builds < 12 * sim.n_substeps / 4).all(), builds

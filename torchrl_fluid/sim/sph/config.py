@@ -3,6 +3,8 @@
 import math
 from dataclasses import dataclass
 
+import torch
+
 from ..core.checks import need
 from ..scene2d.config import Scene2DConfig
 from ..scene2d.params import VALID_RANGES
@@ -22,7 +24,7 @@ class SPH2DConfig(Scene2DConfig):
             one spacing, and the neighbour grid and ``grid_velocity`` have
             ``resolution`` cells per side. 216 gives the paper's ~54K particles.
         particles_per_cell: fixed at 2 (the kernel support is one cell).
-        cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(max_stiffness)``.
+        cfl: Courant number: ``dt = cfl * h / (c + v_ref)``, ``c = sqrt(stiffness)``.
         max_viscosity: the largest viscosity a scene may use; the substep
             count is sized for it, as for ``max_stiffness`` and ``max_gravity``.
         viscosity, vorticity: defaults for scenes whose SceneParams2D leave
@@ -30,6 +32,14 @@ class SPH2DConfig(Scene2DConfig):
         artificial_viscosity: alpha of the viscosity floor ``alpha h c / 8``
             added to every scene's viscosity (keeps WCSPH stable at nu = 0).
         boundary_layers: boundary-particle layers per surface.
+        per_scene_substeps: size each scene's time step by its own stiffness,
+            gravity and viscosity (the largest step that scene's stability limits
+            allow), rather than every scene's by the config's maxima. Either way a
+            control step lasts ``control_dt`` in every scene.
+        neighbour_skin: Verlet skin, in smoothing lengths: neighbour lists hold every
+            particle within ``2 h + skin`` and are rebuilt once particles have moved
+            far enough for a pair outside them to come within ``2 h``. Larger means
+            fewer rebuilds and longer lists; the physics does not depend on it.
     """
 
     cfl: float = 0.4
@@ -38,6 +48,8 @@ class SPH2DConfig(Scene2DConfig):
     vorticity: float = 0.0
     artificial_viscosity: float = 0.05
     boundary_layers: int = 2
+    per_scene_substeps: bool = True
+    neighbour_skin: float = 0.5
 
     resolution_hint = "216 gives ~54K particles"
 
@@ -53,6 +65,8 @@ class SPH2DConfig(Scene2DConfig):
         need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
         need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
              f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
+        need(isinstance(self.per_scene_substeps, bool), f"per_scene_substeps must be True or False; got {self.per_scene_substeps!r}")
+        need(0.05 <= self.neighbour_skin <= 1.0, f"neighbour_skin must lie in [0.05, 1] smoothing lengths; got {self.neighbour_skin}")
         return self
 
     @property
@@ -66,10 +80,22 @@ class SPH2DConfig(Scene2DConfig):
 
     @property
     def num_substeps(self) -> int:
-        """Substeps per control step: CFL (sound), force (gravity) and viscous limits at the config's maxima."""
+        """Substeps per control step at the config's maxima: the most any scene takes."""
+        one = torch.ones(1, dtype=torch.float64)
+        return int(self.scene_substeps(one * self.max_stiffness, one * self.max_gravity, one * self.max_viscosity)[0])
+
+    def scene_substeps(self, stiffness: torch.Tensor, gravity: torch.Tensor, viscosity: torch.Tensor) -> torch.Tensor:
+        """(n,) substeps per control step for scenes of these parameters: the sound (CFL), force (gravity) and
+        viscous limits, each at the scene's own value, or at the config's maxima without ``per_scene_substeps``."""
+        if not self.per_scene_substeps:
+            n = torch.ones_like(torch.as_tensor(stiffness, dtype=torch.float64))
+            stiffness, gravity, viscosity = n * self.max_stiffness, n * self.max_gravity, n * self.max_viscosity
         h = self.spacing
-        c = math.sqrt(self.max_stiffness)
+        k = torch.as_tensor(stiffness, dtype=torch.float64)
+        c = k.sqrt()
         dt_sound = self.cfl * h / (c + self.reference_speed)
-        dt_force = 0.25 * math.sqrt(h / self.max_gravity)
-        dt_visc = 0.125 * h * h / max(self.effective_viscosity(self.max_viscosity, self.max_stiffness), 1e-12)
-        return max(1, math.ceil(self.control_dt / min(dt_sound, dt_force, dt_visc) - 1e-9))
+        dt_force = 0.25 * (h / torch.as_tensor(gravity, dtype=torch.float64).clamp_min(1e-12)).sqrt()
+        nu = torch.as_tensor(viscosity, dtype=torch.float64) + self.artificial_viscosity * h * c / 8.0
+        dt_visc = 0.125 * h * h / nu.clamp_min(1e-12)
+        dt = torch.minimum(torch.minimum(dt_sound, dt_force), dt_visc)
+        return torch.ceil(self.control_dt / dt - 1e-9).clamp_min(1).long()

@@ -38,6 +38,37 @@ def cubic_dw(r, h):
     return d * SIGMA_2D / (h * h * h)
 
 
+@ti.func
+def cubic_shape(q):
+    """W at ``q = r / h`` without its normalisation ``SIGMA_2D / h^2`` (0 from q = 2 on).
+
+    The hot loops sum the shape and multiply by the normalisation once per particle.
+    """
+    w = 0.0
+    if q < 1.0:
+        w = 1.0 - 1.5 * q * q + 0.75 * q * q * q
+    elif q < 2.0:
+        t = 2.0 - q
+        w = 0.25 * t * t * t
+    return w
+
+
+@ti.func
+def cubic_grad_shape(q):
+    """(dW/dr) / r at ``q = r / h`` without its normalisation ``SIGMA_2D / h^4`` (0 from q = 2 on).
+
+    Times ``x_ij`` it is grad W. Inside ``q < 1`` the division by r cancels, so the inner
+    ring costs no division.
+    """
+    f = 0.0
+    if q < 1.0:
+        f = -3.0 + 2.25 * q
+    elif q < 2.0:
+        t = 2.0 - q
+        f = -0.75 * t * t / q
+    return f
+
+
 def cubic_w_torch(r: torch.Tensor, h: float) -> torch.Tensor:
     """torch twin of :func:`cubic_w` (float64 in, float64 out)."""
     q = r / h

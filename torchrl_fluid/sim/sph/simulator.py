@@ -53,9 +53,11 @@ from ..scene2d.params import SceneParams2D
 from ..scene2d.scenes import Scenes2D
 from . import boundary as _bnd
 from .config import SPH2DConfig
-from .kernels import cubic_dw, cubic_w
+from .kernels import SIGMA_2D, cubic_grad_shape, cubic_shape, cubic_w
 
-MAX_NEIGHBOURS = 48  # per water particle; ~13 at rest, ~26 at twice the rest density (divergence)
+_CHUNK = 256  # particles per thread in loops that reduce per scene
+_REACH = 3  # cells of side h each way that hold everything within 2h + skin (skin <= h)
+MAX_CANDIDATES = 56  # per particle within 2h + skin; ~20 at rest, ~39 at twice the rest density
 EOS_EXPONENT = 7.0
 
 SPH_DIVERGENCE_REASONS = {
@@ -89,8 +91,11 @@ class SPHSimulator2D(Scenes2D):
         cfg = self.cfg
         self.h = cfg.spacing
         self.support = 2.0 * self.h
+        self.skin = cfg.neighbour_skin * self.h
         self.rho0 = 1.0
         self.p_mass = _bnd.particle_mass(self.h, self.rho0)
+        # the runaway-ball check (core.rigid) at the shortest substep any scene may take; the water's
+        # check uses each scene's own substep
         self.speed_limit = self.h / self.dt
         # resolution limits: a ball keeps a ring and a centre, a spoon a layer each side of its centre line
         self.min_thickness = 1.5 * self.h
@@ -108,6 +113,7 @@ class SPHSimulator2D(Scenes2D):
         self._alloc()
         self._k_init_walls(walls.contiguous(), _bnd.psi_of(walls, self.h, self.rho0, self.gamma).contiguous())
         self._ball_cache: dict[float, tuple[torch.Tensor, torch.Tensor]] = {}
+        self._scene_substeps = torch.full((self.B,), self.n_substeps, dtype=torch.long)
 
     # ------------------------------------------------------------------ fields
     def _alloc(self):
@@ -122,12 +128,25 @@ class SPHSimulator2D(Scenes2D):
         self.rho = ti.field(f32, shape=(B, P))
         self.prs = ti.field(f32, shape=(B, P))
         self.vort = ti.field(f32, shape=(B, P))
+        self.pterm = ti.field(f32, shape=(B, P))  # p / rho^2, the pressure gradient's per-particle factor
+        self.vol = ti.field(f32, shape=(B, P))  # m / rho
         self.acc = ti.Vector.field(2, f32, shape=(B, P))
         self.tmp_pos = ti.Vector.field(2, f32, shape=(B, P))  # scratch of the cell-order renumbering
         self.tmp_vel = ti.Vector.field(2, f32, shape=(B, P))
-        self.tmp_rho = ti.field(f32, shape=(B, P))
-        self.nbr = ti.field(ti.i32, shape=(B, P, MAX_NEIGHBOURS))  # neighbour lists of the density pass
-        self.n_nbr = ti.field(ti.i32, shape=(B, P))
+        # Verlet lists: every particle within 2h + skin when they were built, kept while nothing has moved far
+        # enough for a pair outside them to come within 2h
+        self.cand = ti.field(ti.i32, shape=(B, P, MAX_CANDIDATES))  # of each water particle: water and boundary
+        self.n_cand = ti.field(ti.i32, shape=(B, P))
+        self.bcand = ti.field(ti.i32, shape=(B, T - self.BALL0, MAX_CANDIDATES))  # of each ball / spoon particle: water
+        self.n_bcand = ti.field(ti.i32, shape=(B, T - self.BALL0))
+        self.pos_ref = ti.Vector.field(2, f32, shape=(B, T))  # positions when the lists were built
+        self.moved_water = ti.field(f32, shape=B)  # largest squared displacement since then: water
+        self.moved_body = ti.field(f32, shape=B)  # ... and ball / spoon boundary particles
+        self.stale = ti.field(ti.i32, shape=B)  # 1: rebuild the lists at the next substep
+        self.builds = ti.field(ti.i32, shape=B)  # list builds since the last reset (a diagnostic)
+        self.sub_n = ti.field(ti.i32, shape=B)  # substeps per control step, per scene (config.scene_substeps)
+        self.sub_dt = ti.field(f32, shape=B)  # control_dt / sub_n
+        self.stepping = ti.field(ti.i32, shape=B)  # 1: the scene takes the substep being run
         self.cell_of = ti.field(ti.i32, shape=(B, T))
         self.entries = ti.field(ti.i32, shape=(B, T))
         self.cell_start = ti.field(ti.i32, shape=(B, nc * nc + 1))
@@ -146,6 +165,8 @@ class SPHSimulator2D(Scenes2D):
             self.pos[b, j] = ti.Vector([0.5, 0.5])
             self.vel[b, j] = ti.Vector([0.0, 0.0])
             self.force[b, j] = ti.Vector([0.0, 0.0])
+            if j < self.P:
+                self.psi[b, j] = self.p_mass  # a water slot's psi is its mass: the density sum reads psi alone
             if j >= self.P and j < self.BALL0:
                 w = j - self.P
                 self.pos[b, j] = ti.Vector([pts[w, 0], pts[w, 1]])
@@ -160,24 +181,91 @@ class SPHSimulator2D(Scenes2D):
 
     @ti.func
     def _prepare(self):
-        """Boundary particles follow their bodies; counting sort of every live particle into cells."""
-        for b, j in ti.ndrange(self.B, self.T - self.BALL0):
-            if self.active[b] == 1:
+        """Boundary particles follow their bodies; the neighbour lists are rebuilt where they have gone stale."""
+        for b, c in ti.ndrange(self.B, (self.T - self.BALL0 + _CHUNK - 1) // _CHUNK):
+            moved = 0.0
+            for j in range(c * _CHUNK, ti.min((c + 1) * _CHUNK, self.T - self.BALL0)):
                 slot = self.BALL0 + j
-                if slot < self.SP0:
-                    k = j // self.NBL
-                    if self.live[b, slot] == 1:
-                        c, s = ti.cos(self.btheta[b, k]), ti.sin(self.btheta[b, k])
-                        r = rotate2(self.local[b, slot], c, s)
+                if self.stepping[b] == 1 and self.live[b, slot] == 1:
+                    if slot < self.SP0:
+                        k = j // self.NBL
+                        cs, sn = ti.cos(self.btheta[b, k]), ti.sin(self.btheta[b, k])
+                        r = rotate2(self.local[b, slot], cs, sn)
                         self.pos[b, slot] = self.bx[b, k] + r
                         self.vel[b, slot] = self.bv[b, k] + self.bomega[b, k] * perp(r)
-                elif self.live[b, slot] == 1:
-                    pose = self.s_pose[b]
-                    c, s = ti.cos(pose[2]), ti.sin(pose[2])
-                    pw = ti.Vector([pose[0], pose[1]]) + rotate2(self.local[b, slot], c, s)
-                    self.pos[b, slot] = pw
-                    self.vel[b, slot] = self._spoon_point_velocity(b, pw)
-        self._each_scene(self._sort_scene, True)
+                    else:
+                        pose = self.s_pose[b]
+                        cs, sn = ti.cos(pose[2]), ti.sin(pose[2])
+                        pw = ti.Vector([pose[0], pose[1]]) + rotate2(self.local[b, slot], cs, sn)
+                        self.pos[b, slot] = pw
+                        self.vel[b, slot] = self._spoon_point_velocity(b, pw)
+                    moved = ti.max(moved, (self.pos[b, slot] - self.pos_ref[b, slot]).norm_sqr())
+            if moved > 0.0:
+                ti.atomic_max(self.moved_body[b], moved)
+        # a pair outside the lists can have come within 2h only if the two moved skin between them
+        for b in range(self.B):
+            if self.stepping[b] == 1:
+                mw = ti.sqrt(self.moved_water[b])
+                if ti.max(2.0 * mw, mw + ti.sqrt(self.moved_body[b])) >= self.skin:
+                    self.stale[b] = 1
+        self._rebuild_lists()
+
+    @ti.func
+    def _rebuild_lists(self):
+        """For the scenes whose lists are stale: sort into cells, renumber the water in cell order, build the lists.
+
+        The water is renumbered in the cell order of the sort, so the gathers walk memory almost in order
+        (particle indices carry no identity across steps); the sort's entries are rewritten to the new indices.
+        """
+        for t in range(self.B * SCENE_STRIDE):
+            if t % SCENE_STRIDE != 0:
+                continue
+            b = t // SCENE_STRIDE
+            if self.stepping[b] == 1 and self.stale[b] == 1:
+                self._sort_scene(b)
+                self._renumber(b)
+        reach2 = (self.support + self.skin) ** 2
+        for b, i in ti.ndrange(self.B, self.P):
+            if self.stepping[b] == 1 and self.stale[b] == 1 and i < self.n_part[b]:
+                self.n_cand[b, i] = self._gather_candidates(b, i, self.pos[b, i], reach2, False)
+        for b, j in ti.ndrange(self.B, self.T - self.BALL0):
+            slot = self.BALL0 + j
+            if self.stepping[b] == 1 and self.stale[b] == 1 and self.live[b, slot] == 1:
+                self.n_bcand[b, j] = self._gather_candidates(b, j, self.pos[b, slot], reach2, True)
+        for b, k in ti.ndrange(self.B, self.T):
+            if self.stepping[b] == 1 and self.stale[b] == 1:
+                self.pos_ref[b, k] = self.pos[b, k]
+        for b in range(self.B):
+            if self.stepping[b] == 1 and self.stale[b] == 1:
+                self.stale[b] = 0
+                self.moved_water[b] = 0.0
+                self.moved_body[b] = 0.0
+                self.builds[b] += 1
+
+    @ti.func
+    def _gather_candidates(self, b, i, x, reach2, water_only: ti.template()):
+        """Write the particles within sqrt(reach2) of ``x`` (all but ``i`` itself; water only for a body's
+        particle ``i``) into ``i``'s list; returns their count (capped at MAX_CANDIDATES)."""
+        ci = self._cell(x)
+        x0 = ti.max(ci[0] - _REACH, 0)
+        x1 = ti.min(ci[0] + _REACH, self.nc - 1)
+        cnt = 0
+        for dj in ti.static(range(-_REACH, _REACH + 1)):
+            first, last = self._row_entries(b, ci[1] + dj, x0, x1)
+            for e in range(first, last):
+                k = self.entries[b, e]
+                keep = (x - self.pos[b, k]).norm_sqr() < reach2 and cnt < MAX_CANDIDATES
+                if ti.static(water_only):
+                    keep = keep and k < self.P
+                else:
+                    keep = keep and k != i
+                if keep:
+                    if ti.static(water_only):
+                        self.bcand[b, i, cnt] = k
+                    else:
+                        self.cand[b, i, cnt] = k
+                    cnt += 1
+        return cnt
 
     @ti.kernel
     def _k_sort(self):
@@ -191,7 +279,7 @@ class SPHSimulator2D(Scenes2D):
                 continue
             b = t // SCENE_STRIDE
             if ti.static(live_only):
-                if self.active[b] == 1:
+                if self.stepping[b] == 1:
                     phase(b)
             else:
                 phase(b)
@@ -232,86 +320,85 @@ class SPHSimulator2D(Scenes2D):
     # ----------------------------------------------------------------- physics
     @ti.func
     def _density(self):
-        h = self.h
+        inv_h = 1.0 / self.h
         supp2 = self.support * self.support
+        w_norm = SIGMA_2D * inv_h * inv_h
+        g_norm = w_norm * inv_h * inv_h
+        vol0 = self.p_mass / self.rho0
         for b, i in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and i < self.n_part[b]:
+            if self.stepping[b] == 1 and i < self.n_part[b]:
                 xi = self.pos[b, i]
                 vi = self.vel[b, i]
-                ci = self._cell(xi)
-                rho = 0.0
+                wsum = self.p_mass  # the particle itself: W(0) = w_norm
                 om = 0.0
-                cnt = 0
                 want_vort = self.vort_eps[b] > 0.0
-                x0 = ti.max(ci[0] - 2, 0)
-                x1 = ti.min(ci[0] + 2, self.nc - 1)
-                for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
-                    first, last = self._row_entries(b, ci[1] + dj, x0, x1)
-                    for e in range(first, last):
-                        k = self.entries[b, e]
-                        d = xi - self.pos[b, k]
-                        r2 = d.norm_sqr()
-                        if r2 < supp2:
-                            r = ti.sqrt(r2)
-                            w = cubic_w(r, h)
-                            if k != i and cnt < MAX_NEIGHBOURS:
-                                self.nbr[b, i, cnt] = k
-                                cnt += 1
-                            if k < self.P:
-                                rho += self.p_mass * w
-                                if want_vort and r > 1e-9 * h:
-                                    grad = cubic_dw(r, h) / r * d
-                                    om += (self.p_mass / self.rho0) * cross2(grad, self.vel[b, k] - vi)
-                            else:
-                                rho += self.psi[b, k] * w
+                for c in range(self.n_cand[b, i]):
+                    k = self.cand[b, i, c]
+                    d = xi - self.pos[b, k]
+                    r2 = d.norm_sqr()
+                    if r2 < supp2:
+                        q = ti.sqrt(r2) * inv_h
+                        wsum += self.psi[b, k] * cubic_shape(q)  # psi of a water slot is its mass
+                        if want_vort and k < self.P:
+                            om += cubic_grad_shape(q) * cross2(d, self.vel[b, k] - vi)
+                rho = w_norm * wsum
                 self.rho[b, i] = rho
-                self.n_nbr[b, i] = cnt
                 ratio = ti.max(rho / self.rho0, 1.0)
-                self.prs[b, i] = self.eos_b[b] * (ratio ** EOS_EXPONENT - 1.0)
-                self.vort[b, i] = om
+                r3 = ratio * ratio * ratio
+                prs = self.eos_b[b] * (r3 * r3 * ratio - 1.0)  # Tait, exponent 7
+                self.prs[b, i] = prs
+                self.pterm[b, i] = prs / (rho * rho)
+                self.vol[b, i] = self.p_mass / rho
+                self.vort[b, i] = vol0 * g_norm * om
                 if not (rho < 2.0 * self.rho0):
                     self.diverged[b] = 3
 
     @ti.func
-    def _forces(self, dt):
+    def _forces(self):
         h = self.h
+        inv_h = 1.0 / h
         supp2 = self.support * self.support
         eps2 = 0.01 * h * h
+        tiny2 = 1e-12 * h * h
+        g_norm = SIGMA_2D * inv_h * inv_h * inv_h * inv_h  # grad W = g_norm * cubic_grad_shape(q) * x_ij
         m = self.p_mass
-        # water: pressure, viscosity, vorticity confinement (gathers)
+        inv_rho0 = 1.0 / self.rho0
+        # water: pressure, viscosity, vorticity confinement (gathers); each term is a scalar times x_ij
         for b, i in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and i < self.n_part[b]:
+            if self.stepping[b] == 1 and i < self.n_part[b]:
                 xi = self.pos[b, i]
                 vi = self.vel[b, i]
                 rhoi = self.rho[b, i]
-                pi = self.prs[b, i] / (rhoi * rhoi)
+                prs_i = self.prs[b, i]
+                a_i = self.pterm[b, i]
+                inv_rhoi2 = 1.0 / (rhoi * rhoi)
+                gy = rhoi * self.gravity[b]
                 nu8 = 8.0 * self.nu[b]
                 oi = ti.abs(self.vort[b, i])
                 want_vort = self.vort_eps[b] > 0.0
-                acc = ti.Vector([0.0, -self.gravity[b]])
+                sum_f = ti.Vector([0.0, 0.0])  # sum of (scalar x grad shape) x_ij, times g_norm below
                 eta = ti.Vector([0.0, 0.0])
-                for q in range(self.n_nbr[b, i]):
-                    k = self.nbr[b, i, q]
+                for c in range(self.n_cand[b, i]):
+                    k = self.cand[b, i, c]
                     d = xi - self.pos[b, k]
                     r2 = d.norm_sqr()
-                    if r2 > 1e-12 * h * h:
-                        r = ti.sqrt(r2)
-                        grad = cubic_dw(r, h) / r * d
-                        vij = vi - self.vel[b, k]
-                        visc = vij.dot(d) / (r2 + eps2)
+                    if r2 > tiny2 and r2 < supp2:
+                        fq = cubic_grad_shape(ti.sqrt(r2) * inv_h)
+                        visc = (vi - self.vel[b, k]).dot(d) / (r2 + eps2)
+                        s = 0.0
                         if k < self.P:
-                            rhok = self.rho[b, k]
-                            acc -= m * (pi + self.prs[b, k] / (rhok * rhok)) * grad
-                            acc += nu8 * (m / rhok) * visc * grad
+                            s = nu8 * self.vol[b, k] * visc - m * (a_i + self.pterm[b, k])
                             if want_vort:
-                                eta += (m / rhok) * (ti.abs(self.vort[b, k]) - oi) * grad
+                                eta += (self.vol[b, k] * (ti.abs(self.vort[b, k]) - oi) * fq) * d
                         else:
                             psi = self.psi[b, k]
                             # the boundary particle's pressure: the water's, extrapolated hydrostatically
-                            pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
-                            acc -= psi * (pi + pb / (rhoi * rhoi)) * grad
-                            acc += nu8 * (psi / self.rho0) * visc * grad
+                            pb = ti.max(prs_i + gy * d[1], 0.0)
+                            s = psi * (nu8 * inv_rho0 * visc - (a_i + pb * inv_rhoi2))
+                        sum_f += (s * fq) * d
+                acc = ti.Vector([0.0, -self.gravity[b]]) + g_norm * sum_f
                 if want_vort:
+                    eta = g_norm * eta
                     en = eta.norm()
                     if en > 1e-9:
                         nrm = eta / en
@@ -321,38 +408,31 @@ class SPHSimulator2D(Scenes2D):
         # boundary particles of balls and spoon: the opposite of what they do to the water
         for b, j in ti.ndrange(self.B, self.T - self.BALL0):
             slot = self.BALL0 + j
-            if self.active[b] == 1 and self.live[b, slot] == 1:
+            if self.stepping[b] == 1 and self.live[b, slot] == 1:
                 xb = self.pos[b, slot]
                 vb = self.vel[b, slot]
                 psi = self.psi[b, slot]
                 nu8 = 8.0 * self.nu[b]
-                f = ti.Vector([0.0, 0.0])
-                ci = self._cell(xb)
-                x0 = ti.max(ci[0] - 2, 0)
-                x1 = ti.min(ci[0] + 2, self.nc - 1)
-                for dj in ti.static(range(-2, 3)):  # 5 rows of 5 cells of side h cover the support 2h
-                    first, last = self._row_entries(b, ci[1] + dj, x0, x1)
-                    for e in range(first, last):
-                        i = self.entries[b, e]
-                        if i < self.P:
-                            d = self.pos[b, i] - xb
-                            r2 = d.norm_sqr()
-                            if r2 < supp2 and r2 > 1e-12 * h * h:
-                                r = ti.sqrt(r2)
-                                grad = cubic_dw(r, h) / r * d
-                                rhoi = self.rho[b, i]
-                                visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
-                                pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
-                                f += m * psi * (self.prs[b, i] + pb) / (rhoi * rhoi) * grad
-                                f -= m * nu8 * (psi / self.rho0) * visc * grad
-                self.force[b, slot] = f
+                sum_f = ti.Vector([0.0, 0.0])
+                for c in range(self.n_bcand[b, j]):
+                    i = self.bcand[b, j, c]
+                    d = self.pos[b, i] - xb
+                    r2 = d.norm_sqr()
+                    if r2 < supp2 and r2 > tiny2:
+                        fq = cubic_grad_shape(ti.sqrt(r2) * inv_h)
+                        rhoi = self.rho[b, i]
+                        visc = (self.vel[b, i] - vb).dot(d) / (r2 + eps2)
+                        pb = ti.max(self.prs[b, i] + rhoi * self.gravity[b] * d[1], 0.0)
+                        s = m * (self.pterm[b, i] + pb / (rhoi * rhoi)) - m * nu8 * inv_rho0 * visc
+                        sum_f += (s * fq) * d
+                self.force[b, slot] = (psi * g_norm) * sum_f
         # bodies: one thread per scene
         for t in range(self.B * SCENE_STRIDE):
             if t % SCENE_STRIDE != 0:
                 continue
             b = t // SCENE_STRIDE
-            if self.active[b] == 1:
-                self._bodies(b, dt)
+            if self.stepping[b] == 1:
+                self._bodies(b, self.sub_dt[b])
 
     @ti.func
     def _bodies(self, b, dt):
@@ -385,65 +465,73 @@ class SPHSimulator2D(Scenes2D):
         self._spoon_kinematics(b, dt)
 
     @ti.func
-    def _integrate(self, dt):
-        for b, i in ti.ndrange(self.B, self.P):
-            if self.active[b] == 1 and i < self.n_part[b]:
-                xp = self.pos[b, i]
-                v = self.vel[b, i] + dt * self.acc[b, i]
-                if v.norm_sqr() > self.speed_limit * self.speed_limit:
-                    self.diverged[b] = 2  # checked before the safeguards below could hide it
-                xn = xp + dt * v
-                # safeguard: nothing ends inside a body (the boundary particles keep water out
-                # at rest; this catches fast impacts), and nothing leaves the tank
-                xn, v = self._push_out_of_bodies(b, xn, v)
-                for a in ti.static(range(2)):
-                    if xn[a] < self.wall_lo:
-                        xn[a] = self.wall_lo
-                        v[a] = ti.max(v[a], 0.0)
-                    if xn[a] > self.wall_hi:
-                        xn[a] = self.wall_hi
-                        v[a] = ti.min(v[a], 0.0)
-                ok = all_finite(xn) and all_finite(v)
-                if not ok:
-                    self.diverged[b] = 1
-                    xn = xp
-                    v = ti.Vector([0.0, 0.0])
-                self.pos[b, i] = xn
-                self.vel[b, i] = v
+    def _integrate(self):
+        # chunks of particles per thread, so the largest displacement takes one atomic per chunk, not per particle
+        for b, c in ti.ndrange(self.B, (self.P + _CHUNK - 1) // _CHUNK):
+            moved = 0.0
+            for i in range(c * _CHUNK, ti.min((c + 1) * _CHUNK, self.P)):
+                if self.stepping[b] == 1 and i < self.n_part[b]:
+                    dt = self.sub_dt[b]
+                    xp = self.pos[b, i]
+                    v = self.vel[b, i] + dt * self.acc[b, i]
+                    if v.norm_sqr() * dt * dt > self.h * self.h:
+                        self.diverged[b] = 2  # checked before the safeguards below could hide it
+                    xn = xp + dt * v
+                    # safeguard: nothing ends inside a body (the boundary particles keep water out
+                    # at rest; this catches fast impacts), and nothing leaves the tank
+                    xn, v = self._push_out_of_bodies(b, xn, v)
+                    for a in ti.static(range(2)):
+                        if xn[a] < self.wall_lo:
+                            xn[a] = self.wall_lo
+                            v[a] = ti.max(v[a], 0.0)
+                        if xn[a] > self.wall_hi:
+                            xn[a] = self.wall_hi
+                            v[a] = ti.min(v[a], 0.0)
+                    ok = all_finite(xn) and all_finite(v)
+                    if not ok:
+                        self.diverged[b] = 1
+                        xn = xp
+                        v = ti.Vector([0.0, 0.0])
+                    self.pos[b, i] = xn
+                    self.vel[b, i] = v
+                    moved = ti.max(moved, (xn - self.pos_ref[b, i]).norm_sqr())
+            if moved > 0.0:
+                ti.atomic_max(self.moved_water[b], moved)
         for b in range(self.B):
-            if self.active[b] == 1:
-                self.time[b] += dt
+            if self.stepping[b] == 1:
+                self.time[b] += self.sub_dt[b]
                 if self.diverged[b] != 0:
                     self.active[b] = 0
-        self._each_scene(self._renumber, True)
 
     @ti.func
     def _renumber(self, b):
-        """Renumber the water in the cell order of this substep's sort, so neighbours sit close in memory.
-
-        Particle indices carry no identity (nothing outside reads them across steps), and the
-        gathers of the next substep then walk memory almost in order.
-        """
+        """Renumber the water in the cell order of the sort just made, and the sort's entries with it."""
         j = 0
         for e in range(self.cell_start[b, self.nc * self.nc]):
             k = self.entries[b, e]
             if k < self.P:
                 self.tmp_pos[b, j] = self.pos[b, k]
                 self.tmp_vel[b, j] = self.vel[b, k]
-                self.tmp_rho[b, j] = self.rho[b, k]
+                self.entries[b, e] = j
                 j += 1
         for i in range(j):
             self.pos[b, i] = self.tmp_pos[b, i]
             self.vel[b, i] = self.tmp_vel[b, i]
-            self.rho[b, i] = self.tmp_rho[b, i]
 
     @ti.kernel
-    def _k_substep(self, dt: ti.f32):
-        # one launch per substep: each phase below is a parallel loop, run in order
+    def _k_substep(self, s: ti.i32):
+        """Substep ``s`` of the control step, for the scenes that take that many (each its own dt).
+
+        One launch per substep: each phase below is a parallel loop, run in order.
+        """
+        for b in range(self.B):
+            self.stepping[b] = 0
+            if self.active[b] == 1 and s < self.sub_n[b]:
+                self.stepping[b] = 1
         self._prepare()
         self._density()
-        self._forces(dt)
-        self._integrate(dt)
+        self._forces()
+        self._integrate()
 
     # ------------------------------------------------------------------ reset
     @ti.kernel
@@ -494,6 +582,10 @@ class SPHSimulator2D(Scenes2D):
                     self.psi[b, slot] = spsi[q, jj]
         for q in range(ids.shape[0]):
             b = ids[q]
+            self.stale[b] = 1
+            self.builds[b] = 0
+            self.moved_water[b] = 0.0
+            self.moved_body[b] = 0.0
             self.eos_b[b] = scal[q, 1]
             self.nu[b] = scal[q, 2]
             self.vort_eps[b] = scal[q, 3]
@@ -560,6 +652,10 @@ class SPHSimulator2D(Scenes2D):
         return params
 
     def _reset_scenes(self, ids: torch.Tensor, params: SceneParams2D, init) -> None:
+        idx = ids.long()
+        self._scene_substeps[idx] = self.cfg.scene_substeps(params.stiffness, params.gravity, params.viscosity)
+        self.sub_n.from_torch(self._scene_substeps.int())
+        self.sub_dt.from_torch((self.cfg.control_dt / self._scene_substeps.double()).float())
         xp = self._hydrostatic(init.particles, init.num_particles, params)
         nu = params.viscosity + self.cfg.artificial_viscosity * self.h * params.stiffness.sqrt() / 8.0
         scal = torch.stack([params.gravity, params.stiffness / EOS_EXPONENT, nu, params.vorticity], -1).float().contiguous()
@@ -572,10 +668,18 @@ class SPHSimulator2D(Scenes2D):
 
     # ------------------------------------------------------------------- step
     def _advance(self, n_steps: int) -> None:
+        live = self.active.to_torch() == 1
+        if not live.any():
+            return
+        n = int(self._scene_substeps[live].max())
         for _ in range(n_steps):
             self._k_begin()
-            for _ in range(self.n_substeps):
-                self._k_substep(self.dt)
+            for s in range(n):
+                self._k_substep(s)
+
+    def scene_substeps(self) -> torch.Tensor:
+        """(B,) substeps each scene takes per control step (its own stability limits, see SPH2DConfig)."""
+        return self._scene_substeps.clone()
 
     def _solver_parameters(self, b: int) -> dict:
         p = self._params
