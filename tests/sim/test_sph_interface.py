@@ -234,13 +234,15 @@ def test_neighbour_lists_hold_every_pair_within_the_support_until_rebuilt(sim):
                     assert near <= set(bcand[b, j, : n_bcand[b, j]].tolist()), (b, j)
                 checked += 1
         # and once they might miss a pair, the next substep rebuilds them (it may also for the bodies' move
-        # at its start)
-        stale = torch.maximum(2 * mw, mw + mb) >= skin
-        before = sim.builds.to_torch()
-        sim._k_substep(0)
-        rebuilt = sim.builds.to_torch() - before
-        assert (rebuilt >= stale.int()).all() and (rebuilt <= 1).all(), (t, stale, rebuilt)
-        stale_seen += int(stale.sum())
+        # at its start): checked over single substeps
+        for _ in range(10):
+            mw, mb = sim.moved_water.to_torch().sqrt(), sim.moved_body.to_torch().sqrt()
+            stale = torch.maximum(2 * mw, mw + mb) >= skin
+            before = sim.builds.to_torch()
+            sim._k_substep(0)
+            rebuilt = sim.builds.to_torch() - before
+            assert (rebuilt >= stale.int()).all() and (rebuilt <= 1).all(), (t, stale, rebuilt)
+            stale_seen += int(stale.sum())
     builds = sim.builds.to_torch()
     assert checked >= 6 and stale_seen >= 1
-    assert (builds > 2).all() and (builds < 12 * sim.n_substeps / 4).all(), builds
+    assert (builds > 2).all() and (builds < 12 * (sim.n_substeps + 10) / 4).all(), builds

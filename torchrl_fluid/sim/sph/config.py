@@ -42,7 +42,7 @@ class SPH2DConfig(Scene2DConfig):
             fewer rebuilds and longer lists; the physics does not depend on it.
     """
 
-    cfl: float = 0.4
+    cfl: float = 0.6
     max_viscosity: float = 0.02
     viscosity: float = 0.004
     vorticity: float = 0.0

@@ -65,6 +65,7 @@ SPH_DIVERGENCE_REASONS = {
     2: "particle speed above h/dt (a particle moved more than a smoothing length in one substep)",
     3: "density above twice the rest density (extreme compression)",
     4: "non-finite or runaway ball velocity",
+    5: f"more than {MAX_CANDIDATES} particles within a neighbour list's reach (extreme compression)",
 }
 
 
@@ -254,11 +255,14 @@ class SPHSimulator2D(Scenes2D):
             first, last = self._row_entries(b, ci[1] + dj, x0, x1)
             for e in range(first, last):
                 k = self.entries[b, e]
-                keep = (x - self.pos[b, k]).norm_sqr() < reach2 and cnt < MAX_CANDIDATES
+                keep = (x - self.pos[b, k]).norm_sqr() < reach2
                 if ti.static(water_only):
                     keep = keep and k < self.P
                 else:
                     keep = keep and k != i
+                if keep and cnt == MAX_CANDIDATES:
+                    self.diverged[b] = 5  # a list would drop a neighbour
+                    keep = False
                 if keep:
                     if ti.static(water_only):
                         self.bcand[b, i, cnt] = k
