@@ -10,7 +10,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from torchrl_fluid.sim import MPM2DConfig
+import torch
+
+from torchrl_fluid.sim import MPM2DConfig, SPH2DConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,6 +43,20 @@ def test_gym_vector_prints_both_modes_and_their_ratio():
     assert set(per_s) == {"vector_entry_point", "sync"} and min(per_s.values()) > 0
     assert res["num_envs"] == 2
     assert abs(res["batched_over_sync"] - per_s["vector_entry_point"] / per_s["sync"]) < 0.01
+
+
+def test_sph2d_prints_both_solvers_and_their_ratios():
+    res = last_json_line("sph2d.py", "--resolution", "64", "--batches", "1", "--rounds", "1")
+    # the scene's own substeps (stiffness 800, gravity 40, the config's viscosity), not the config's maxima
+    cfg = SPH2DConfig(resolution=64)
+    own = cfg.scene_substeps(torch.tensor([800.0]), torch.tensor([40.0]), torch.tensor([cfg.viscosity]))
+    assert res["sph_substeps_per_control_step"] == int(own[0]) < cfg.num_substeps
+    assert res["mpm_substeps_per_control_step"] == MPM2DConfig(resolution=64).num_substeps
+    n, sph, mpm = res["particles_per_scene"], res["env_steps_per_s"]["1"], res["mpm_env_steps_per_s"]["1"]
+    assert n > 0 and sph > 0 and mpm > 0
+    # particle-steps are particles x substeps per control step x control steps per second
+    assert abs(res["particle_steps_per_s"]["1"] / (n * res["sph_substeps_per_control_step"] * sph) - 1) < 0.01
+    assert abs(res["ratio_vs_mpm"]["1"] - sph / mpm) < 1e-3 * max(1.0, sph / mpm)
 
 
 def test_buoyancy2d_prints_fractions_errors_and_the_waters_energy():

@@ -19,12 +19,16 @@ ACTOR_TERMS = ("loss_actor", "loss_alpha", "loss_bc")
 
 
 def make_optimizer(agent: MetaSACAgent) -> torch.optim.Adam:
-    """Adam over the agent's loss: SAC's networks and alpha at ``config.lr``, the encoder at ``config.encoder_lr``."""
+    """Adam over the agent's loss: SAC's networks and alpha at ``config.lr``, the encoder at ``config.encoder_lr``.
+
+    Fused (one kernel over every parameter tensor): on 2 CPU cores at Table 5's sizes its step takes 1.2 ms
+    where the per-tensor loop takes 2.8 ms (``docs/performance.md``).
+    """
     cfg = agent.config
     groups = [{"params": list(agent.loss_module.sac_loss.parameters()), "lr": cfg.lr}]
     if agent.context_encoder is not None:
         groups.append({"params": list(agent.context_encoder.parameters()), "lr": cfg.encoder_lr})
-    return torch.optim.Adam(groups)
+    return torch.optim.Adam(groups, fused=True)
 
 
 class MetaSACUpdater:
