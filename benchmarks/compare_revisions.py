@@ -47,7 +47,8 @@ def last_json(text: str, what: str) -> dict:
 
 
 def run(worktree: Path, script: list[str], label: str) -> dict:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(worktree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+    path = os.pathsep.join([str(worktree), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env = dict(os.environ, PYTHONPATH=path)
     print(f"[{label}] {' '.join(script)}", flush=True)
     proc = subprocess.run([sys.executable, *script], cwd=ROOT, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -61,7 +62,8 @@ def check_package(worktree: Path, rev: str) -> None:
     """The worktree's package is the one imported (not the installed checkout's)."""
     env = dict(os.environ, PYTHONPATH=str(worktree))
     code = "import torchrl_fluid, pathlib; print(pathlib.Path(torchrl_fluid.__file__).resolve())"
-    got = subprocess.run([sys.executable, "-c", code], cwd=tempfile.gettempdir(), env=env, capture_output=True, text=True)
+    got = subprocess.run([sys.executable, "-c", code], cwd=tempfile.gettempdir(), env=env, capture_output=True,
+                         text=True)
     if str(worktree.resolve()) not in got.stdout:
         raise RuntimeError(f"revision {rev}: PYTHONPATH={worktree} imports {got.stdout.strip() or got.stderr[-500:]}")
 
@@ -81,7 +83,8 @@ def main() -> None:
     revs = {}
     for label in ("before", "after"):
         rev = getattr(args, label)
-        got = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=ROOT, capture_output=True, text=True)
+        got = subprocess.run(["git", "rev-parse", "--verify", f"{rev}^{{commit}}"], cwd=ROOT, capture_output=True,
+                             text=True)
         if got.returncode != 0:
             ap.error(f"--{label} {rev!r} is not a commit of this repository: {got.stderr.strip()}")
         revs[label] = got.stdout.strip()

@@ -78,7 +78,8 @@ def bench(resolution: int, B: int, rounds: int, stiffness: float, **overrides) -
             "warmup_s": warm[kind],
         }
         o = out[kind]
-        print(f"{kind:<4s} B={B:<2d} particles/scene={o['particles_per_scene']:<6d} substeps/step={o['substeps']:<5.0f} "
+        print(f"{kind:<4s} B={B:<2d} particles/scene={o['particles_per_scene']:<6d} "
+              f"substeps/step={o['substeps']:<5.0f} "
               f"{o['particle_steps_per_s']:.3e} particle-steps/s  {o['env_steps_per_s']:.3f} env-steps/s "
               f"(median of {rounds} steps, {med:.2f} s each; warm-up {warm[kind]:.1f} s)", flush=True)
     return out
@@ -86,7 +87,8 @@ def bench(resolution: int, B: int, rounds: int, stiffness: float, **overrides) -
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--resolution", type=int, default=216, help="216 gives ~54K particles per scene (the paper's SPH size)")
+    ap.add_argument("--resolution", type=int, default=216,
+                    help="216 gives ~54K particles per scene (the paper's SPH size)")
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8])
     ap.add_argument("--rounds", type=int, default=3, help="timed control steps per solver and batch size, alternated")
     ap.add_argument("--stiffness", type=float, default=800.0,

@@ -126,6 +126,9 @@ def test_bad_parameters_raise_clear_errors(sim, field, value, match):
         (dict(viscosity=0.5), "viscosity must lie in"),
         (dict(on_divergence="ignore"), "on_divergence"),
         (dict(spoon_velocity_bounds=((1, 1, 1), (0, 0, 0))), "spoon_velocity_bounds"),
+        (dict(cfl=1.0), r"cfl must lie in \[0.05, 0.8\]"),
+        (dict(neighbour_skin=0.0), r"neighbour_skin must lie in \[0.05, 1\]"),
+        (dict(per_scene_substeps="yes"), "per_scene_substeps must be True or False"),
     ],
 )
 def test_bad_config_raises(kw, match):

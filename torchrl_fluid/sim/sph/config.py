@@ -65,8 +65,10 @@ class SPH2DConfig(Scene2DConfig):
         need(0.0 <= self.artificial_viscosity <= 1.0, f"artificial_viscosity must lie in [0, 1]; got {self.artificial_viscosity}")
         need(isinstance(self.boundary_layers, int) and 1 <= self.boundary_layers <= 3,
              f"boundary_layers must be an int in [1, 3]; got {self.boundary_layers!r}")
-        need(isinstance(self.per_scene_substeps, bool), f"per_scene_substeps must be True or False; got {self.per_scene_substeps!r}")
-        need(0.05 <= self.neighbour_skin <= 1.0, f"neighbour_skin must lie in [0.05, 1] smoothing lengths; got {self.neighbour_skin}")
+        need(isinstance(self.per_scene_substeps, bool),
+             f"per_scene_substeps must be True or False; got {self.per_scene_substeps!r}")
+        need(0.05 <= self.neighbour_skin <= 1.0,
+             f"neighbour_skin must lie in [0.05, 1] smoothing lengths; got {self.neighbour_skin}")
         return self
 
     @property
