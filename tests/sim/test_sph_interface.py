@@ -214,7 +214,7 @@ def test_neighbour_lists_hold_every_pair_within_the_support_until_rebuilt(sim):
         cand, n_cand = sim.cand.to_torch(), sim.n_cand.to_torch()
         bcand, n_bcand = sim.bcand.to_torch(), sim.n_bcand.to_torch()
         n_part = sim.n_part.to_torch()
-        mw, mb = sim.moved_water.to_torch().sqrt(), sim.moved_body.to_torch().sqrt()
+        mw, mb = (f.to_torch().view(torch.float32).sqrt() for f in (sim.moved_water, sim.moved_body))
         for b in range(3):
             slots = torch.arange(sim.T)
             others = (slots < n_part[b]) | (live[b] & (slots >= P))  # water and live boundary particles
@@ -239,7 +239,7 @@ def test_neighbour_lists_hold_every_pair_within_the_support_until_rebuilt(sim):
         # and once they might miss a pair, the next substep rebuilds them (it may also for the bodies' move
         # at its start): checked over single substeps
         for _ in range(10):
-            mw, mb = sim.moved_water.to_torch().sqrt(), sim.moved_body.to_torch().sqrt()
+            mw, mb = (f.to_torch().view(torch.float32).sqrt() for f in (sim.moved_water, sim.moved_body))
             stale = torch.maximum(2 * mw, mw + mb) >= skin
             before = sim.builds.to_torch()
             sim._k_substep(0)

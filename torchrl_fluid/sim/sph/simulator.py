@@ -7,20 +7,23 @@ by acceleration commands), the same :class:`SceneParams2D`, the same
 can run on either solver. The paper uses it for zero-shot transfer to a
 simulator never seen in training.
 
-Method, per substep (``dt`` from the CFL condition, fixed per simulator):
+Method, per substep (each scene's ``dt`` the largest its own sound speed, gravity and
+viscosity allow, see :meth:`SPH2DConfig.scene_substeps`):
 
-1. boundary particles follow their bodies; every particle (water and boundary)
-   is counting-sorted into a uniform grid of cells one smoothing length wide,
-   serially per scene (integer work only, reproducible);
-2. density by summation over the 5 rows of 5 neighbouring cells (each row one
-   contiguous run of the sorted particles), which also records each particle's
-   neighbour list for the force pass, with the boundary
-   particles' volumes ``psi`` (Akinci et al. 2012, :mod:`.boundary`); Tait
-   pressure ``p = K/7 ((rho/rho0)^7 - 1)``, clamped at 0 (no tension at the
-   free surface), where ``K`` is the scene's ``stiffness``: the same bulk
-   modulus, so the same sound speed ``c = sqrt(K / rho0)`` and compressibility,
-   as MPM's ``p = K (1 - J)``;
-3. forces: symmetric pressure gradient, laminar viscosity (Monaghan 2005,
+1. boundary particles follow their bodies; where particles have moved far enough
+   for a pair outside the Verlet lists (everything within ``2h + skin`` when they
+   were built) to have come within the support ``2h``, the scene's lists are
+   rebuilt: every particle (water and boundary) counting-sorted into cells one
+   smoothing length wide, serially per scene (integer work only, reproducible),
+   the water renumbered in cell order (so the gathers walk memory in order;
+   particle indices carry no identity across steps), the lists gathered from the
+   7 x 7 cells around each particle;
+2. density by summation over the list, with the boundary particles' volumes
+   ``psi`` (Akinci et al. 2012, :mod:`.boundary`); Tait pressure
+   ``p = K/7 ((rho/rho0)^7 - 1)``, clamped at 0 (no tension at the free surface),
+   where ``K`` is the scene's ``stiffness``: the same bulk modulus, so the same
+   sound speed ``c = sqrt(K / rho0)`` and compressibility, as MPM's ``p = K (1 - J)``;
+3. forces over the same list: symmetric pressure gradient, laminar viscosity (Monaghan 2005,
    kinematic viscosity ``nu`` plus an artificial floor ``alpha h c / 8``),
    vorticity confinement (``f = eps N x omega``), gravity; a boundary
    particle gets the exact opposite of the pressure and viscous force it
@@ -33,13 +36,12 @@ Method, per substep (``dt`` from the CFL condition, fixed per simulator):
    balls, spoon) as impulses with Coulomb friction; the spoon follows its
    command within Table 9's bounds and stops 3 cells short of every face;
 5. water moves (symplectic Euler); a particle that ended inside a body is
-   projected to its surface (a safeguard for fast impacts), and kept in the tank;
-   the water is renumbered in cell order, so the next gathers walk memory in order
-   (particle indices carry no identity across steps).
+   projected to its surface (a safeguard for fast impacts), and kept in the tank.
 
 Every heavy loop is a gather (each particle writes only itself), so kernels run
-parallel over (scene, particle) without float atomics on any backend; the cell
-sort and the bodies run one thread per scene.
+parallel over (scene, particle) without float atomics on any backend (the largest
+displacement per scene is one integer max per chunk of particles); the cell sort and
+the bodies run one thread per scene.
 """
 
 
@@ -141,8 +143,10 @@ class SPHSimulator2D(Scenes2D):
         self.bcand = ti.field(ti.i32, shape=(B, T - self.BALL0, MAX_CANDIDATES))  # of each ball / spoon particle: water
         self.n_bcand = ti.field(ti.i32, shape=(B, T - self.BALL0))
         self.pos_ref = ti.Vector.field(2, f32, shape=(B, T))  # positions when the lists were built
-        self.moved_water = ti.field(f32, shape=B)  # largest squared displacement since then: water
-        self.moved_body = ti.field(f32, shape=B)  # ... and ball / spoon boundary particles
+        # largest squared displacement since then, of the water and of the ball / spoon particles: the bits of
+        # a non-negative f32 as an i32 (ordered alike), so the per-scene maximum is an integer atomic
+        self.moved_water = ti.field(ti.i32, shape=B)
+        self.moved_body = ti.field(ti.i32, shape=B)
         self.stale = ti.field(ti.i32, shape=B)  # 1: rebuild the lists at the next substep
         self.builds = ti.field(ti.i32, shape=B)  # list builds since the last reset (a diagnostic)
         self.sub_n = ti.field(ti.i32, shape=B)  # substeps per control step, per scene (config.scene_substeps)
@@ -202,12 +206,13 @@ class SPHSimulator2D(Scenes2D):
                         self.vel[b, slot] = self._spoon_point_velocity(b, pw)
                     moved = ti.max(moved, (self.pos[b, slot] - self.pos_ref[b, slot]).norm_sqr())
             if moved > 0.0:
-                ti.atomic_max(self.moved_body[b], moved)
+                ti.atomic_max(self.moved_body[b], ti.bit_cast(moved, ti.i32))
         # a pair outside the lists can have come within 2h only if the two moved skin between them
         for b in range(self.B):
             if self.stepping[b] == 1:
-                mw = ti.sqrt(self.moved_water[b])
-                if ti.max(2.0 * mw, mw + ti.sqrt(self.moved_body[b])) >= self.skin:
+                mw = ti.sqrt(ti.bit_cast(self.moved_water[b], ti.f32))
+                mb = ti.sqrt(ti.bit_cast(self.moved_body[b], ti.f32))
+                if ti.max(2.0 * mw, mw + mb) >= self.skin:
                     self.stale[b] = 1
         self._rebuild_lists()
 
@@ -239,8 +244,8 @@ class SPHSimulator2D(Scenes2D):
         for b in range(self.B):
             if self.stepping[b] == 1 and self.stale[b] == 1:
                 self.stale[b] = 0
-                self.moved_water[b] = 0.0
-                self.moved_body[b] = 0.0
+                self.moved_water[b] = 0
+                self.moved_body[b] = 0
                 self.builds[b] += 1
 
     @ti.func
@@ -500,7 +505,7 @@ class SPHSimulator2D(Scenes2D):
                     self.vel[b, i] = v
                     moved = ti.max(moved, (xn - self.pos_ref[b, i]).norm_sqr())
             if moved > 0.0:
-                ti.atomic_max(self.moved_water[b], moved)
+                ti.atomic_max(self.moved_water[b], ti.bit_cast(moved, ti.i32))
         for b in range(self.B):
             if self.stepping[b] == 1:
                 self.time[b] += self.sub_dt[b]
@@ -588,8 +593,8 @@ class SPHSimulator2D(Scenes2D):
             b = ids[q]
             self.stale[b] = 1
             self.builds[b] = 0
-            self.moved_water[b] = 0.0
-            self.moved_body[b] = 0.0
+            self.moved_water[b] = 0
+            self.moved_body[b] = 0
             self.eos_b[b] = scal[q, 1]
             self.nu[b] = scal[q, 2]
             self.vort_eps[b] = scal[q, 3]
