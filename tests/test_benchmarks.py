@@ -3,6 +3,7 @@
 What they measure is not checked here (timings belong in the benchmarks, never in tests); that they run,
 and that their figures hang together, is: each script is a subprocess with one thread, as a user runs it.
 """
+import importlib.util
 import json
 import math
 import os
@@ -10,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 from torchrl_fluid.sim import MPM2DConfig, SPH2DConfig
@@ -98,3 +100,13 @@ def test_crowding2d_prints_the_fullest_cells():
         assert all(m >= 4 for m in most)
         assert all(0 < d <= m for d, m in zip(res["distinct_positions"][step], most))
         assert all(c >= 0 for c in res["crowded_cells"][step])
+
+
+def test_compare_revisions_reads_every_number_of_a_benchmarks_json_line():
+    spec = importlib.util.spec_from_file_location("compare_revisions", ROOT / "benchmarks" / "compare_revisions.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    line = mod.last_json("warm-up 1.2 s\n{\"a\": 1, \"b\": {\"1\": 0.5, \"8\": 2}, \"name\": \"x\", \"ok\": true}\n", "t")
+    assert mod.flatten(line) == {"a": 1.0, "b.1": 0.5, "b.8": 2.0}  # numbers only, keyed by their path
+    with pytest.raises(RuntimeError, match="printed no JSON line"):
+        mod.last_json("no json here\n", "the run")
