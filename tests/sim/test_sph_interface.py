@@ -1,13 +1,14 @@
 """Batched interface of the 2D SPH simulator beyond the contract it shares with MPM (test_interface.py):
 the state and lattice, SPH's own parameters and config, bad input."""
 import pytest
+import taichi as ti
 import torch
 
-from torchrl_fluid.sim import MPM2DConfig, SceneParams2D, SPH2DConfig, SPHSimulator2D
+from torchrl_fluid.sim import MPM2DConfig, SceneParams2D, SPH2DConfig, SPHSimulator2D, init_taichi
 from torchrl_fluid.sim.scene2d import layout
 from torchrl_fluid.sim.core.observation import resample_velocity
 from torchrl_fluid.sim.sph.boundary import wall_calibration, particle_mass
-from torchrl_fluid.sim.sph.kernels import lattice_sum
+from torchrl_fluid.sim.sph.kernels import SIGMA_2D, cubic_grad_shape, cubic_shape, cubic_w_torch, lattice_sum
 
 from .helpers import SPH_CFG, sph_params as params
 
@@ -62,6 +63,28 @@ def test_kernel_calibration_reads_rest_density_on_the_lattice():
     assert abs(particle_mass(h) * lattice_sum(h, h) - 1.0) < 1e-12
     gamma = wall_calibration(h, 2)
     assert 0.7 < gamma < 1.0  # Akinci's volumes over-count a flat two-layer wall by a few percent
+
+
+def test_kernel_shapes_are_the_spline_and_its_gradient_over_r():
+    """The hot loops' unnormalised shapes: W = SIGMA_2D / h^2 shape(q), and (dW/dr) / r = SIGMA_2D / h^4
+    grad_shape(q), the latter checked against a central difference of the torch twin of W."""
+    init_taichi("cpu")  # the runtime the simulators use (a no-op once one is running)
+    h = 1.0 / 64
+    r = torch.linspace(0.05, 2.2, 60, dtype=torch.float64) * h
+    shape, grad = torch.zeros(60), torch.zeros(60)
+
+    @ti.kernel
+    def shapes(q: ti.types.ndarray(), w: ti.types.ndarray(), g: ti.types.ndarray()):
+        for i in range(q.shape[0]):
+            w[i] = cubic_shape(q[i])
+            g[i] = cubic_grad_shape(q[i])
+
+    shapes((r / h).float(), shape, grad)
+    torch.testing.assert_close(SIGMA_2D / h**2 * shape.double(), cubic_w_torch(r, h), rtol=1e-5, atol=1e-6 / h**2)
+    eps = 1e-6 * h
+    dw = (cubic_w_torch(r + eps, h) - cubic_w_torch(r - eps, h)) / (2 * eps)
+    torch.testing.assert_close(SIGMA_2D / h**4 * grad.double() * r, dw, rtol=1e-4, atol=1e-3 / h**3)
+    assert (shape[r > 2 * h] == 0).all() and (grad[r > 2 * h] == 0).all()
 
 
 def test_a_partial_reset_sets_the_scene_viscosity(sim):

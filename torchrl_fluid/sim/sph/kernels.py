@@ -1,10 +1,11 @@
 """The 2D cubic-spline SPH kernel (Monaghan 1992), in Taichi and in torch.
 
 Smoothing length ``h`` equals the particle spacing, so the support radius is
-``2 h``: a neighbour-grid cell of side ``2 h`` holds every neighbour of a
-particle in its own and the 8 surrounding cells. The torch twins are used at
-reset and construction (boundary volumes, the particle mass, calibration),
-so the same numbers enter the kernels and their set-up.
+``2 h``. The solver's hot loops use the shapes at ``q = r / h`` without their
+normalisations (:func:`cubic_shape`, :func:`cubic_grad_shape`) and multiply once
+per particle; :func:`cubic_w` is the whole kernel. The torch twin is used at
+reset and construction (boundary volumes, the particle mass, calibration), so
+the same numbers enter the kernels and their set-up.
 """
 import math
 
@@ -24,18 +25,6 @@ def cubic_w(r, h):
     elif q < 2.0:
         w = 0.25 * (2.0 - q) ** 3
     return w * SIGMA_2D / (h * h)
-
-
-@ti.func
-def cubic_dw(r, h):
-    """dW/dr of the 2D cubic spline (non-positive); multiply by x_ij / r for the gradient."""
-    q = r / h
-    d = 0.0
-    if q < 1.0:
-        d = -3.0 * q + 2.25 * q * q
-    elif q < 2.0:
-        d = -0.75 * (2.0 - q) ** 2
-    return d * SIGMA_2D / (h * h * h)
 
 
 @ti.func
