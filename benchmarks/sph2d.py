@@ -40,7 +40,8 @@ def build(kind: str, resolution: int, B: int, stiffness: float, **overrides):
 
 
 def substeps_per_scene(sim) -> torch.Tensor:
-    """(B,) substeps each scene takes per control step."""
+    """(B,) substeps each scene takes per control step (MPM, and SPH before per-scene substeps, take the
+    simulator's one count: kept so that compare_revisions.py can measure such a revision with this script)."""
     if hasattr(sim, "scene_substeps"):
         return sim.scene_substeps().double()
     return torch.full((sim.B,), float(sim.n_substeps), dtype=torch.float64)

@@ -1,6 +1,5 @@
 """What fixes a 2D SPH simulator's fields and kernels: the scene's settings plus SPH's own, and the paper's ranges."""
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -76,9 +75,10 @@ class SPH2DConfig(Scene2DConfig):
         """Particle spacing = smoothing length h."""
         return 1.0 / (self.resolution * self.particles_per_cell)
 
-    def effective_viscosity(self, viscosity: float, stiffness: float) -> float:
-        """nu + alpha h c / 8: the kinematic viscosity the kernels apply."""
-        return viscosity + self.artificial_viscosity * self.spacing * math.sqrt(stiffness) / 8.0
+    def effective_viscosity(self, viscosity: torch.Tensor, stiffness: torch.Tensor) -> torch.Tensor:
+        """nu + alpha h c / 8 (float64, per scene): the kinematic viscosity the kernels apply."""
+        c = torch.as_tensor(stiffness, dtype=torch.float64).sqrt()
+        return torch.as_tensor(viscosity, dtype=torch.float64) + self.artificial_viscosity * self.spacing * c / 8.0
 
     @property
     def num_substeps(self) -> int:
@@ -93,11 +93,9 @@ class SPH2DConfig(Scene2DConfig):
             n = torch.ones_like(torch.as_tensor(stiffness, dtype=torch.float64))
             stiffness, gravity, viscosity = n * self.max_stiffness, n * self.max_gravity, n * self.max_viscosity
         h = self.spacing
-        k = torch.as_tensor(stiffness, dtype=torch.float64)
-        c = k.sqrt()
+        c = torch.as_tensor(stiffness, dtype=torch.float64).sqrt()
         dt_sound = self.cfl * h / (c + self.reference_speed)
         dt_force = 0.25 * (h / torch.as_tensor(gravity, dtype=torch.float64).clamp_min(1e-12)).sqrt()
-        nu = torch.as_tensor(viscosity, dtype=torch.float64) + self.artificial_viscosity * h * c / 8.0
-        dt_visc = 0.125 * h * h / nu.clamp_min(1e-12)
+        dt_visc = 0.125 * h * h / self.effective_viscosity(viscosity, stiffness).clamp_min(1e-12)
         dt = torch.minimum(torch.minimum(dt_sound, dt_force), dt_visc)
         return torch.ceil(self.control_dt / dt - 1e-9).clamp_min(1).long()

@@ -223,13 +223,7 @@ class SPHSimulator2D(Scenes2D):
         The water is renumbered in the cell order of the sort, so the gathers walk memory almost in order
         (particle indices carry no identity across steps); the sort's entries are rewritten to the new indices.
         """
-        for t in range(self.B * SCENE_STRIDE):
-            if t % SCENE_STRIDE != 0:
-                continue
-            b = t // SCENE_STRIDE
-            if self.stepping[b] == 1 and self.stale[b] == 1:
-                self._sort_scene(b)
-                self._renumber(b)
+        self._each_scene(self._sort_if_stale, True)
         reach2 = (self.support + self.skin) ** 2
         for b, i in ti.ndrange(self.B, self.P):
             if self.stepping[b] == 1 and self.stale[b] == 1 and i < self.n_part[b]:
@@ -247,6 +241,12 @@ class SPHSimulator2D(Scenes2D):
                 self.moved_water[b] = 0
                 self.moved_body[b] = 0
                 self.builds[b] += 1
+
+    @ti.func
+    def _sort_if_stale(self, b):
+        if self.stale[b] == 1:
+            self._sort_scene(b)
+            self._renumber(b)
 
     @ti.func
     def _gather_candidates(self, b, i, x, reach2, water_only: ti.template()):
@@ -282,7 +282,7 @@ class SPHSimulator2D(Scenes2D):
 
     @ti.func
     def _each_scene(self, phase: ti.template(), live_only: ti.template()):
-        """``phase(b)`` for every scene (only the live ones when ``live_only``), one thread per scene."""
+        """``phase(b)`` for every scene (only those taking this substep when ``live_only``), one thread per scene."""
         for t in range(self.B * SCENE_STRIDE):
             if t % SCENE_STRIDE != 0:
                 continue
@@ -435,16 +435,12 @@ class SPHSimulator2D(Scenes2D):
                         s = m * (self.pterm[b, i] + pb / (rhoi * rhoi)) - m * nu8 * inv_rho0 * visc
                         sum_f += (s * fq) * d
                 self.force[b, slot] = (psi * g_norm) * sum_f
-        # bodies: one thread per scene
-        for t in range(self.B * SCENE_STRIDE):
-            if t % SCENE_STRIDE != 0:
-                continue
-            b = t // SCENE_STRIDE
-            if self.stepping[b] == 1:
-                self._bodies(b, self.sub_dt[b])
+        self._each_scene(self._bodies, True)  # bodies: one thread per scene
 
     @ti.func
-    def _bodies(self, b, dt):
+    def _bodies(self, b):
+        """Balls and spoon of scene ``b`` take the water's force, then their own substep."""
+        dt = self.sub_dt[b]
         g = ti.Vector([0.0, -self.gravity[b]])
         for k in range(self.N):
             if self.bactive[b, k] == 1:
@@ -666,7 +662,7 @@ class SPHSimulator2D(Scenes2D):
         self.sub_n.from_torch(self._scene_substeps.int())
         self.sub_dt.from_torch((self.cfg.control_dt / self._scene_substeps.double()).float())
         xp = self._hydrostatic(init.particles, init.num_particles, params)
-        nu = params.viscosity + self.cfg.artificial_viscosity * self.h * params.stiffness.sqrt() / 8.0
+        nu = self.cfg.effective_viscosity(params.viscosity, params.stiffness)
         scal = torch.stack([params.gravity, params.stiffness / EOS_EXPONENT, nu, params.vorticity], -1).float().contiguous()
         bl, bpsi, bcnt, sl, spsi, scnt = self._boundary_samples(params, init)
         self._k_reset(
