@@ -12,7 +12,9 @@ the Table 5 agent, its updater and the replay buffer. In one run on this machine
   encoder);
 * ``iterations`` iterations of TorchRL's collector (one whole episode per scene each; the median), and
   ``updates`` SAC updates on
-  the filled buffer at the config's batch (``train.num_trajectories`` x ``train.steps_per_trajectory``).
+  the filled buffer at the config's batch (``train.num_trajectories`` x ``train.steps_per_trajectory``),
+  each timed with its sampling from the buffer. With ``train.compile`` (the default) the updates alternate
+  between the compiled updater and an eager one of the same agent, so both figures come from one run.
 
 The velocity encoder is an untrained one of Table 3's shape: its cost does not depend on its weights.
 ``env_layer`` and ``transforms`` are differences of medians of separately timed steps, so a few tenths
@@ -21,9 +23,11 @@ The last line is one JSON object: ``train_frames_per_s`` (frames per second of a
 collection plus ``train.updates_per_iteration`` updates), ``collect_fraction_of_env`` (the collector's
 frames/s over the benchmark env's steps/s alone), ``update_ms``, ``update_gemm_ms`` and ``update_gemm_gflop``
 (the update's matrix products alone, :func:`gemm_share`: the floor no overhead reduction goes below) and
-``split_ms``.
+``split_ms``; with ``train.compile`` also ``update_eager_ms``, ``update_compiled_ms`` (``update_ms`` is the
+config's), ``compile_s`` (the first compiled update) and ``compile_saving_ms`` (the paired difference's mean
+and standard error).
 
-    python benchmarks/train2d.py [--steps 20] [--updates 40] [hydra overrides, e.g. train.env_batch_size=4]
+    python benchmarks/train2d.py [--steps 20] [--updates 40] [hydra overrides, e.g. train.compile=false]
 """
 from __future__ import annotations
 
@@ -76,7 +80,7 @@ def main() -> None:
         env = make_training_env(cfg.env, B, cfg.seed, encoder, task_repr)
     base = env.base_env
     agent = make_agent(cfg.algo, env)
-    updater = make_updater(agent)
+    updater = make_updater(agent, compile=cfg.train.compile)
     buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
     policy = agent.policy()
     transforms = list(env.transform)
@@ -131,14 +135,21 @@ def main() -> None:
     collector.shutdown()
     collect_s = statistics.median(collect_times)
     M, L = cfg.train.num_trajectories, cfg.train.steps_per_trajectory
-    for _ in range(3):  # first calls allocate
-        updater.update(buffer.sample(M, L))
-    times = []
-    for _ in range(args.updates):
-        _, t = timed(lambda: updater.update(buffer.sample(M, L)))
-        times.append(t)
-    update_s = statistics.median(times)
-    gemm = gemm_share(lambda: updater.update(buffer.sample(M, L)))
+    updaters = {"compiled": updater, "eager": make_updater(agent)} if updater.compiled else {"eager": updater}
+    compile_s = None
+    if updater.compiled:
+        _, compile_s = timed(lambda: updater.update(buffer.sample(M, L)))
+    for up in updaters.values():
+        for _ in range(3):  # first calls allocate
+            up.update(buffer.sample(M, L))
+    times = {name: [] for name in updaters}
+    for i in range(args.updates):  # alternated, each order in turn: drift hits both alike
+        for name in (list(updaters) if i % 2 else list(updaters)[::-1]):
+            _, t = timed(lambda: updaters[name].update(buffer.sample(M, L)))
+            times[name].append(t)
+    medians = {name: statistics.median(v) for name, v in times.items()}
+    update_s = medians["compiled" if updater.compiled else "eager"]
+    gemm = gemm_share(lambda: updaters["eager"].update(buffer.sample(M, L)))
     collect_per_s = frames_per_batch / collect_s
     iteration_s = collect_s + cfg.train.updates_per_iteration * update_s
 
@@ -151,15 +162,26 @@ def main() -> None:
     print(f"update on {M} x {L} tuples: {1e3 * update_s:.1f} ms (median of {args.updates}); an iteration "
           f"({cfg.train.updates_per_iteration} updates): {iteration_s:.1f} s = {frames_per_batch / iteration_s:.1f} "
           "frames/s")
-    print(f"of which matrix products (forward and backward, Table 5 widths): {gemm['gflop']:.2f} GFLOP in "
+    extra = {}
+    if updater.compiled:
+        diff = [e - c for e, c in zip(times["eager"], times["compiled"])]
+        saving = (1e3 * statistics.mean(diff), 1e3 * statistics.stdev(diff) / len(diff) ** 0.5) if len(diff) > 1 \
+            else (1e3 * diff[0], float("nan"))
+        print(f"compiled update {1e3 * medians['compiled']:.1f} ms against eager {1e3 * medians['eager']:.1f} ms "
+              f"(alternated, medians of {args.updates}; paired saving {saving[0]:.1f} +- {saving[1]:.1f} ms); "
+              f"the first compiled update took {compile_s:.1f} s")
+        extra = {"update_eager_ms": round(1e3 * medians["eager"], 2),
+                 "update_compiled_ms": round(1e3 * medians["compiled"], 2), "compile_s": round(compile_s, 1),
+                 "compile_saving_ms": [round(saving[0], 2), round(saving[1], 2)]}
+    print(f"of which matrix products (forward and backward, Table 5 widths; eager): {gemm['gflop']:.2f} GFLOP in "
           f"{gemm['ms']:.1f} ms ({gemm['gflop_per_s']:.0f} GFLOP/s, torch threads {torch.get_num_threads()}): "
-          f"an update cannot be faster than that at this machine's matrix-product rate; the rest, "
-          f"{1e3 * update_s - gemm['ms']:.1f} ms, is the losses' other operations and Python")
+          f"an update cannot be faster than that at this machine's matrix-product rate; the rest of the eager "
+          f"update, {1e3 * medians['eager'] - gemm['ms']:.1f} ms, is the losses' other operations and Python")
     print(json.dumps({"train_frames_per_s": round(frames_per_batch / iteration_s, 2),
                       "collect_frames_per_s": round(collect_per_s, 2), "env_steps_per_s": round(env_steps_per_s, 2),
                       "collect_fraction_of_env": round(collect_per_s / env_steps_per_s, 3),
                       "update_ms": round(1e3 * update_s, 2), "update_gemm_ms": round(gemm["ms"], 2),
-                      "update_gemm_gflop": round(gemm["gflop"], 3), "split_ms": split_ms}))
+                      "update_gemm_gflop": round(gemm["gflop"], 3), **extra, "split_ms": split_ms}))
 
 
 #: The matrix products of the networks' forward and backward passes (vmap's stacked critics are bmm).

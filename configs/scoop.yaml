@@ -57,6 +57,8 @@ train:
   check_start: true        # also check the untrained controller (frame 0); with keep_best a kept one must beat it
   checkpoint_every: 1      # iterations between checkpoints
   max_wall_hours: 1.0      # stop (checkpointed, resumable) after this long
+  compile: true            # the updates' losses by torch.compile: a third less time per update on 2 CPU cores,
+                           # after a compile of about a minute at the first update (docs/performance.md)
 
 evaluation:                # the final protocol (paper Tables 6/7): unseen simulators x trials
   num_simulators: 20

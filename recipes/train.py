@@ -88,7 +88,7 @@ def train(hydra_cfg: DictConfig) -> dict:
     B = cfg.train.env_batch_size
     env = make_training_env(cfg.env, B, cfg.seed, encoder_path, task_repr, simulator_set=cfg.train.simulator_set)
     agent = make_agent(cfg.algo, env)
-    updater = make_updater(agent)  # Adam, soft target update, critic warm-up
+    updater = make_updater(agent, compile=cfg.train.compile)  # Adam, soft target update, critic warm-up
     buffer = make_buffer(cfg.buffer, env, agent, task_repr, cfg.seed)
     policy = agent.policy()  # meta-RL: z inferred online from each episode's first T tuples
     eval_policy = agent.policy(online=True)

@@ -25,6 +25,7 @@ train:
     iterations: 1
     demo_scenes: 1
   updates_per_iteration: 100
+  compile: false             # its minute of compiling would outweigh what it saves on 600 small updates
   eval_every: 0
 evaluation:
   num_simulators: 4

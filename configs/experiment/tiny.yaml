@@ -27,6 +27,7 @@ train:
     iterations: 1
     demo_scenes: 1
   updates_per_iteration: 3
+  compile: false              # a minute's compile for 3 updates (tests/training/test_updates.py tests it)
   num_trajectories: 4
   steps_per_trajectory: 2
   eval_every: 2

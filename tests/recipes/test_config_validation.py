@@ -197,3 +197,11 @@ def test_the_other_recipes_configs_are_checked(tmp_path):
         "encoder.lr_milestones must be increasing; got [0.9, 0.5]"]
     assert problems([], "compare", CompareConfig) == ["give the runs to compare as runs={label: run folder, ...}"]
     assert parse(CompareConfig, compose("compare", ["runs={a: x}"])).runs == {"a": "x"}
+
+
+def test_compiling_the_updates_without_a_compiler_is_refused_at_the_door(monkeypatch):
+    monkeypatch.setenv("CXX", "/nonexistent/c++")
+    assert problems(["train.compile=true"]) == [
+        "train.compile=true: torch.compile on the CPU needs a C++ compiler (/nonexistent/c++: not found on the PATH; "
+        "install one, e.g. apt install g++), or set train.compile=false"]
+    assert not parse(TrainRecipeConfig, compose("scoop", ["train.compile=false"])).train.compile

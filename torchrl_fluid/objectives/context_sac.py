@@ -235,7 +235,11 @@ class ContextSACLoss(LossModule):
     @staticmethod
     def total(losses: TensorDictBase, skip: tuple[str, ...] = ()) -> torch.Tensor:
         """Sum of the ``loss_*`` terms, less those named in ``skip``."""
-        return sum(v for k, v in losses.items() if k.startswith("loss_") and k not in skip)
+        total = 0.0  # a plain loop, not a generator: torch.compile traces it into the losses' graph
+        for key, value in losses.items():
+            if key.startswith("loss_") and key not in skip:
+                total = total + value
+        return total
 
 
 def _next(key: NestedKey) -> tuple:

@@ -235,9 +235,10 @@ def make_agent(algo_cfg: Mapping, env) -> MetaSACAgent:
     return make_meta_sac(agent_cfg, env.observation_spec, env.action_spec)
 
 
-def make_updater(agent: MetaSACAgent) -> MetaSACUpdater:
-    """The agent's optimiser (Adam at ``algo.agent.lr`` / ``encoder_lr``), soft target updater and update step."""
-    return MetaSACUpdater(agent)
+def make_updater(agent: MetaSACAgent, compile: bool = False) -> MetaSACUpdater:
+    """The agent's optimiser (Adam at ``algo.agent.lr`` / ``encoder_lr``), soft target updater and update step;
+    ``compile`` (``train.compile``): the losses' forward and backward by ``torch.compile``."""
+    return MetaSACUpdater(agent, compile=compile)
 
 
 def make_buffer(buffer_cfg: Mapping, env, agent, task_representation: bool = True, seed: int = 0) -> TrajectoryReplayBuffer:

@@ -304,8 +304,14 @@ class TrainConfig:
     check_start: bool = False
     checkpoint_every: int = option(1, ge=1)
     max_wall_hours: float = option(gt=0)
+    compile: bool = False  # the updates' losses by torch.compile (MetaSACUpdater)
 
     def checks(self, at):
+        if self.compile:
+            from ..updates import compile_problem  # the networks train on the CPU
+            problem = compile_problem("cpu")
+            if problem:
+                yield f"{at('compile')}=true: {problem}, or set {at('compile')}=false"
         if self.prefill.demo_scenes > self.env_batch_size:
             yield (f"{at('prefill.demo_scenes')} must be in [0, {at('env_batch_size')}={self.env_batch_size}]; "
                    f"got {self.prefill.demo_scenes}")
