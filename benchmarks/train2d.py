@@ -142,11 +142,8 @@ def main() -> None:
     for up in updaters.values():
         for _ in range(3):  # first calls allocate
             up.update(buffer.sample(M, L))
-    times = {name: [] for name in updaters}
-    for i in range(args.updates):  # alternated, each order in turn: drift hits both alike
-        for name in (list(updaters) if i % 2 else list(updaters)[::-1]):
-            _, t = timed(lambda: updaters[name].update(buffer.sample(M, L)))
-            times[name].append(t)
+    times = alternated_times({name: (lambda up=up: up.update(buffer.sample(M, L))) for name, up in updaters.items()},
+                             args.updates)
     medians = {name: statistics.median(v) for name, v in times.items()}
     update_s = medians["compiled" if updater.compiled else "eager"]
     gemm = gemm_share(lambda: updaters["eager"].update(buffer.sample(M, L)))
@@ -164,9 +161,7 @@ def main() -> None:
           "frames/s")
     extra = {}
     if updater.compiled:
-        diff = [e - c for e, c in zip(times["eager"], times["compiled"])]
-        saving = (1e3 * statistics.mean(diff), 1e3 * statistics.stdev(diff) / len(diff) ** 0.5) if len(diff) > 1 \
-            else (1e3 * diff[0], float("nan"))
+        saving = tuple(1e3 * x for x in paired_difference(times["eager"], times["compiled"]))
         print(f"compiled update {1e3 * medians['compiled']:.1f} ms against eager {1e3 * medians['eager']:.1f} ms "
               f"(alternated, medians of {args.updates}; paired saving {saving[0]:.1f} +- {saving[1]:.1f} ms); "
               f"the first compiled update took {compile_s:.1f} s")
@@ -182,6 +177,24 @@ def main() -> None:
                       "collect_fraction_of_env": round(collect_per_s / env_steps_per_s, 3),
                       "update_ms": round(1e3 * update_s, 2), "update_gemm_ms": round(gemm["ms"], 2),
                       "update_gemm_gflop": round(gemm["gflop"], 3), **extra, "split_ms": split_ms}))
+
+
+def alternated_times(calls: dict, repeats: int) -> dict[str, list[float]]:
+    """Seconds of each call, ``repeats`` times each, alternated (and each order in turn): drift hits all alike."""
+    times = {name: [] for name in calls}
+    for i in range(repeats):
+        for name in (list(calls) if i % 2 else list(calls)[::-1]):
+            _, t = timed(calls[name])
+            times[name].append(t)
+    return times
+
+
+def paired_difference(a: list[float], b: list[float]) -> tuple[float, float]:
+    """Mean of ``a[i] - b[i]`` and its standard error (nan from a single pair)."""
+    diff = [x - y for x, y in zip(a, b)]
+    if len(diff) < 2:
+        return statistics.mean(diff), float("nan")
+    return statistics.mean(diff), statistics.stdev(diff) / len(diff) ** 0.5
 
 
 #: The matrix products of the networks' forward and backward passes (vmap's stacked critics are bmm).

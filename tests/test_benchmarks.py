@@ -29,7 +29,8 @@ def last_json_line(script: str, *args: str) -> dict:
 
 def test_train2d_prints_the_split_and_the_updates_matrix_products():
     res = last_json_line("train2d.py", "--steps", "2", "--updates", "2", "--iterations", "1",
-                         "train.env_batch_size=2", "env.max_steps=10", "taichi.num_threads=1", "torch_threads=1")
+                         "train.env_batch_size=2", "env.max_steps=10", "taichi.num_threads=1", "torch_threads=1",
+                         "train.compile=false")  # a minute's compile: tests/training/test_compiled_update.py has it
     assert set(res["split_ms"]) == {"simulator", "env_layer", "transforms", "scripted", "velocity_encoding", "policy"}
     for key in ("train_frames_per_s", "collect_frames_per_s", "env_steps_per_s", "update_ms", "update_gemm_ms"):
         assert math.isfinite(res[key]) and res[key] > 0, key
@@ -37,6 +38,20 @@ def test_train2d_prints_the_split_and_the_updates_matrix_products():
     assert res["update_gemm_ms"] < res["update_ms"]
     assert 1.0 < res["update_gemm_gflop"] < 10.0
     assert abs(res["collect_fraction_of_env"] - res["collect_frames_per_s"] / res["env_steps_per_s"]) < 0.01
+    assert "update_compiled_ms" not in res  # eager only: nothing to compare
+
+
+def test_train2d_alternates_what_it_compares_and_pairs_the_differences():
+    spec = importlib.util.spec_from_file_location("train2d", ROOT / "benchmarks" / "train2d.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    order = []
+    times = mod.alternated_times({"a": lambda: order.append("a"), "b": lambda: order.append("b")}, 4)
+    assert order == ["b", "a", "a", "b", "b", "a", "a", "b"]  # each order in turn
+    assert {k: len(v) for k, v in times.items()} == {"a": 4, "b": 4} and min(times["a"] + times["b"]) >= 0
+    mean, stderr = mod.paired_difference([3.0, 5.0, 4.0], [1.0, 2.0, 3.0])
+    assert mean == pytest.approx(2.0) and stderr == pytest.approx(1.0 / 3 ** 0.5)  # differences 2, 3, 1
+    assert math.isnan(mod.paired_difference([1.0], [0.5])[1])
 
 
 def test_gym_vector_prints_both_modes_and_their_ratio():

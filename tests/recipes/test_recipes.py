@@ -72,7 +72,7 @@ def paper_run(work, encoder) -> Run:
              "algo.agent.actor_cells=[32,32]", "algo.agent.critic_cells=[32,32]", "algo.agent.encoder_cells=[32,32]",
              "algo.agent.latent_dim=4", "algo.agent.context_length=4", "buffer.capacity=64", "train.eval_every=0",
              "evaluation.num_simulators=2", "evaluation.trials=2", "evaluation.batch_size=4", "evaluation.transfer=[]",
-             "video.enabled=false", "logger=csv"]
+             "video.enabled=false", "logger=csv", "train.compile=false"]  # tests/training/test_compiled_update.py
     return run_recipe("train", work / "paper", "experiment=paper", *small)
 
 
