@@ -14,6 +14,7 @@ compiled update computes what the eager one does, to float32 rounding, from the 
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 
@@ -47,11 +48,7 @@ def compile_problem(device: torch.device | str = "cpu") -> str:
     the PATH); CUDA kernels need Triton, which torch's CUDA wheels ship.
     """
     if torch.device(device).type == "cuda":
-        try:
-            import triton  # noqa: F401
-        except ImportError:
-            return "torch.compile on CUDA needs Triton (pip install triton)"
-        return ""
+        return "" if importlib.util.find_spec("triton") else "torch.compile on CUDA needs Triton (pip install triton)"
     compilers = [os.environ["CXX"]] if os.environ.get("CXX") else ["g++", "c++", "clang++"]
     if not any(shutil.which(c) for c in compilers):
         return (f"torch.compile on the CPU needs a C++ compiler ({' or '.join(compilers)}: not found on the PATH; "
