@@ -106,6 +106,9 @@ def test_sample_returns_steps_and_the_first_tuples_of_the_same_trajectories():
         assert torch.equal(out["context", "observation"][i], traj["observation"][tid, :4])
         gains = out["transitions", "sim_params", "gain"][i]
         assert torch.equal(gains, out["context", "sim_params", "gain"][i, :1].expand_as(gains))
+    slots = out["transitions", "index"]  # each tuple names its trajectory's storage slot
+    assert torch.equal(slots, out["context", "index"][:, :1].expand_as(slots))
+    assert torch.equal(buf.rb.storage[:].get(("collector", "traj_ids"))[slots, 0], ids)
 
 
 def test_short_padded_trajectories_are_masked():

@@ -297,26 +297,35 @@ class TrajectoryReplayBuffer:
     def sample(self, num_trajectories: int, steps_per_trajectory: int) -> TensorDict:
         """M trajectories: their L random valid steps and their first T tuples.
 
+        Gathers only those steps and tuples from the storage (not the M whole trajectories first), with
+        the same draws as TorchRL's ``rb.sample(M)``: the trajectories by the buffer's sampler, then the
+        steps.
+
         Returns:
             TensorDict of batch [M] with ``"transitions"`` [M, L], ``"context"``
-            [M, T] and ``"context_mask"`` [M, T] (False past a short trajectory's end).
+            [M, T] and ``"context_mask"`` [M, T] (False past a short trajectory's end); each tuple's
+            ``"index"`` is its trajectory's storage slot.
         """
         if len(self) == 0:
             raise RuntimeError("the buffer is empty: extend it with trajectories first")
         if num_trajectories < 1 or steps_per_trajectory < 1:
             raise ValueError(f"num_trajectories and steps_per_trajectory must be >= 1; got "
                              f"{num_trajectories}, {steps_per_trajectory}")
-        trajs = self.rb.sample(num_trajectories)
-        mask = trajs.get(self.mask_key)
-        m = trajs.shape[0]
+        index, _ = self.rb.sampler.sample(self.rb.storage, num_trajectories)
+        stored = self.rb.storage[:]  # views of the filled slots
+        mask = stored.get(self.mask_key)[index]
+        m = index.shape[0]
         length = mask.sum(-1, keepdim=True)
         steps = (torch.rand(m, steps_per_trajectory) * length).long().clamp_max(length - 1)
-        rows = torch.arange(m).unsqueeze(1).expand_as(steps)
-        transitions = trajs[rows, steps]
+        slots = index.unsqueeze(1).expand_as(steps)
+        transitions = stored[slots, steps]
+        transitions.set("index", slots)
         t = self.context_length
+        context = stored[index, :t]
+        context.set("index", index.unsqueeze(1).expand(m, t))
         return TensorDict({
             "transitions": transitions,
-            "context": trajs[:, :t],
+            "context": context,
             "context_mask": mask[:, :t],
         }, batch_size=[m])
 
