@@ -23,7 +23,8 @@ def test_gymnasium_vector_env_example(capsys):
     assert ns["envs"].env.is_closed
 
 
-def test_stable_baselines3_example(capsys):
+def test_stable_baselines3_example(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # SB3's logger folder, else a new /tmp/SB3-<date> per run
     ns = run_example(1)
     assert "in the action space: True" in capsys.readouterr().out
     assert ns["model"].num_timesteps == 60 and ns["model"].replay_buffer.size() == 60
