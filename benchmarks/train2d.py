@@ -13,8 +13,10 @@ the Table 5 agent, its updater and the replay buffer. In one run on this machine
 * ``iterations`` iterations of TorchRL's collector (one whole episode per scene each; the median), and
   ``updates`` SAC updates on
   the filled buffer at the config's batch (``train.num_trajectories`` x ``train.steps_per_trajectory``),
-  each timed with its sampling from the buffer. With ``train.compile`` (the default) the updates alternate
-  between the compiled updater and an eager one of the same agent, so both figures come from one run.
+  each timed with its sampling from the buffer. The agent is moved past its critic warm-up
+  (``algo.agent.actor_delay``) first, so these are the updates of every term that training spends its
+  hours on. With ``train.compile`` (the default) the updates alternate between the compiled updater and
+  an eager one of the same agent, so both figures come from one run.
 
 The velocity encoder is an untrained one of Table 3's shape: its cost does not depend on its weights.
 ``env_layer`` and ``transforms`` are differences of medians of separately timed steps, so a few tenths
@@ -135,6 +137,7 @@ def main() -> None:
     collector.shutdown()
     collect_s = statistics.median(collect_times)
     M, L = cfg.train.num_trajectories, cfg.train.steps_per_trajectory
+    agent.num_updates.fill_(agent.config.actor_delay)  # past the critic warm-up: every term trains
     updaters = {"compiled": updater, "eager": make_updater(agent)} if updater.compiled else {"eager": updater}
     compile_s = None
     if updater.compiled:
