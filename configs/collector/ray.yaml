@@ -1,5 +1,5 @@
 # TorchRL's RayCollector: num_workers remote workers on a Ray cluster (pip install -e ".[distributed]").
-# docs/training.md "Collectors" gives the head and worker commands of a real cluster.
+# docs/collectors.md gives the head and worker commands of a real cluster.
 kind: ray
 num_workers: 2
 address: null              # the cluster to join ("auto" on a cluster node, "<head-ip>:6379"); null starts Ray here

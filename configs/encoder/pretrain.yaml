@@ -1,6 +1,5 @@
 # The velocity encoder: a file from recipes/pretrain_encoder.py, or null to pretrain one into the run folder.
-# The CPU default explains 0.71 of unseen simulators' 64^2 fields (docs/training.md,
-# "The velocity encoder's pretraining"); about 20 minutes on 2 cores.
+# The CPU default explains 0.71 of unseen simulators' 64^2 fields (docs/encoder.md); about 20 minutes on 2 cores.
 path: null
 num_fields: 24000          # paper: 80,000 at 128 x 128
 epochs: 20

@@ -116,7 +116,7 @@ def held_out_reconstruction(seed: int) -> dict:
     alone the held-out error jumps by up to 0.3 from one epoch to the next). The LeakyReLU slope is
     PyTorch's 0.01, not the default 0.2: on this little data (384 fields, 264 steps) 0.2 gave held-out
     ratios 0.46, 1.09 and 0.68 at seeds 0, 1, 2 (a collapse to predicting zero at seed 1), where it
-    is the better choice at the CPU default's 24,000 fields (docs/training.md).
+    is the better choice at the CPU default's 24,000 fields (docs/encoder.md).
 
     Returns:
         ``mse`` (held-out), ``zero`` (held-out MSE of predicting zero velocity), ``fields`` (the

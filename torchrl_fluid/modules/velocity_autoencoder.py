@@ -57,7 +57,7 @@ class VelocityAEConfig:
             slope; 0.2 (a common choice for autoencoders) keeps a signed field's
             negative half, where PyTorch's 0.01 all but drops it: on held-out
             fields of unseen simulators 0.2 explains 0.47 of the field against 0.34
-            (docs/training.md, "The velocity encoder's pretraining"). Saved files
+            (docs/encoder.md). Saved files
             carry their slope, so an encoder keeps the one it was trained with.
         input_scale: fields are divided by it before encoding (set by pretraining
             to the data's RMS speed) and multiplied back after decoding.
