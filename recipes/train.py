@@ -228,11 +228,12 @@ def train(hydra_cfg: DictConfig) -> dict:
     # ---- final evaluation: the protocol for the agent and the scripted baseline, then both at each transfer setting
     ev = cfg.evaluation
     results = [run_protocol(ev.num_simulators, ev.trials, cfg.variant, eval_policy)]
-    # the scripted baseline acts in absolute actions, so on an env without env.residual
+    # the scripted baseline acts in absolute actions, so on an env without env.residual (wrapping the
+    # evaluation env's own benchmark env: the same simulators, not a second compile of them)
     baseline_env = eval_env
     if ev.scripted and cfg.env.residual:
         baseline_env = make_training_env({**eval_env_config(cfg), "residual": None}, ev.batch_size, cfg.seed,
-                                         encoder_path, task_repr)
+                                         encoder_path, task_repr, base_env=eval_env.base_env)
     if ev.scripted:  # a sweep evaluates the scripted baseline in one of its runs only
         results.append(run_protocol(ev.num_simulators, ev.trials, "scripted", make_scripted_policy(baseline_env),
                                     baseline_env))
@@ -244,7 +245,8 @@ def train(hydra_cfg: DictConfig) -> dict:
         results.append(run_protocol(ev.num_simulators, ev.trials, f"{cfg.variant} [{tag}]", eval_policy, tenv))
         if ev.scripted:  # the scripted baseline on the setting's same simulators, so the two are paired there too
             benv = tenv if not cfg.env.residual else make_training_env({**env_cfg, "residual": None}, ev.batch_size,
-                                                                       cfg.seed, encoder_path, task_repr)
+                                                                       cfg.seed, encoder_path, task_repr,
+                                                                       base_env=tenv.base_env)
             results.append(run_protocol(ev.num_simulators, ev.trials, f"scripted [{tag}]",
                                         make_scripted_policy(benv), benv))
     # results.md and results.json; the trained controller is paired with the scripted one on the same simulators

@@ -55,10 +55,10 @@ def test_train2d_alternates_what_it_compares_and_pairs_the_differences():
 
 
 def test_gym_vector_prints_both_modes_and_their_ratio():
-    res = last_json_line("gym_vector.py", "--num-envs", "2", "--steps", "1", "--blocks", "1", "--torch-threads", "1")
+    res = last_json_line("gym_vector.py", "--num-envs", "1", "--steps", "1", "--blocks", "1", "--torch-threads", "1")
     per_s = res["steps_per_s"]
     assert set(per_s) == {"vector_entry_point", "sync"} and min(per_s.values()) > 0
-    assert res["num_envs"] == 2
+    assert res["num_envs"] == 1  # one sync env: each of its envs compiles its own simulator
     assert abs(res["batched_over_sync"] - per_s["vector_entry_point"] / per_s["sync"]) < 0.01
 
 

@@ -129,20 +129,32 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
                                          300)
     td = env.rollout(3, behaviour, break_when_any_done=False)
     assert torch.equal(td["action"], torch.zeros_like(td["action"])) and bool(td["demonstration"].all())
-    plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder)
-    assert not uses_residual(plain)
+    # the baseline's env without the residual, wrapping the residual env's own benchmark env (as the train
+    # recipe's scripted baseline does): the same simulators, reseeded to the same start
+    plain = make_training_env({**cfg, "residual": None}, 2, 0, encoder, base_env=env.base_env)
+    assert not uses_residual(plain) and plain.base_env is env.base_env
+    plain.set_seed(0)
     shown = plain.rollout(3, make_scripted_policy(plain), break_when_any_done=False)
-    plain.close()  # each env below takes the closed one's simulators instead of compiling its own
     torch.testing.assert_close(td["next", "applied_action"], shown["action"])
+    for kwargs, message in (({"base_env": env}, "not a TransformedEnv"),
+                            ({"batch_size": 3}, r"batch size \(2,\); asked for 3"),
+                            ({"name": "TargetedScoop2D"}, "is a Scoop2D; the config's env is TargetedScoop2D"),
+                            ({"simulator_set": 4}, "apply to a new env only")):
+        b = kwargs.pop("batch_size", 2)
+        cfg_ = {**cfg, "residual": None, **({"name": kwargs.pop("name")} if "name" in kwargs else {})}
+        with pytest.raises(ValueError, match=message):
+            make_training_env(cfg_, b, 0, encoder, **{"base_env": env.base_env, **kwargs})
     assert env.transform[-1].base_key is None and "base_action" not in env.observation_spec.keys()
     from torchrl_fluid.training import make_agent
 
+    small = {"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}
+    blind = make_agent(small, env).actor.in_keys
+    env.close()  # the env below takes its simulators instead of compiling its own
     seen = make_training_env({**cfg, "residual": {**cfg["residual"], "observe_base": True}}, 2, 0, encoder)
     assert seen.transform[-1].base_key == "base_action"
-    agent = make_agent({"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, seen)
+    agent = make_agent(small, seen)
     seen.close()
-    assert "base_action" in agent.actor.in_keys and "base_action" not in make_agent(
-        {"agent": {"actor_cells": [8], "critic_cells": [8], "encoder_cells": [8]}}, env).actor.in_keys
+    assert "base_action" in agent.actor.in_keys and "base_action" not in blind
     for bad, message in (({"base": "pid", "scale": 0.3}, "must be one of"), ({"base": "scripted"}, "needs a 'scale'"),
                          ({"scale": 0.3, "gain": 2}, "unknown keys")):
         with pytest.raises(ValueError, match=message):

@@ -19,7 +19,7 @@ import torch
 from torchrl.envs import Compose, InitTracker, TransformedEnv
 
 from ..data import TrajectoryHER, TrajectoryReplayBuffer
-from ..envs import DEFAULT_BALL_KEYS, ENVS_3D, ScriptedScoopPolicy, make_env as make_benchmark_env
+from ..envs import DEFAULT_BALL_KEYS, ENVS, ENVS_3D, ScriptedScoopPolicy, make_env as make_benchmark_env
 from ..envs.scripted import TARGET_CHOICE_KEY
 from ..envs.scripted3d import SCRIPTED_3D
 from ..modules import VelocityAEConfig, VelocityAutoencoder, load_autoencoder, save_autoencoder
@@ -78,7 +78,7 @@ def evaluation_env_config(env_cfg: Mapping, ranges: str = "train", options: Mapp
 
 def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
                       encoder_path: str | Path | VelocityAutoencoder, task_representation: bool = True,
-                      simulator_set: int | None = None,
+                      simulator_set: int | None = None, base_env=None,
                       **overrides) -> TransformedEnv:
     """The env an agent trains and is evaluated on: benchmark env, velocity encoding, task reordering,
     init tracking (the benchmark env alone is :func:`make_base_env`, by name :func:`torchrl_fluid.make_env`).
@@ -96,13 +96,22 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
     controller's, :class:`~torchrl_fluid.transforms.ResidualAction`.
     ``simulator_set`` (``train.simulator_set``): each episode's simulator is
     one of that many drawn once with ``seed`` (the paper's 20), not a fresh draw.
+
+    ``base_env``: a benchmark env of this config (:func:`make_base_env`, or the ``base_env`` of
+    another env of this function) to wrap instead of building one, e.g. the scripted baseline's
+    env without ``env.residual`` on the evaluation env's own simulators: Taichi compiles every
+    simulator instance anew (seconds on a CPU), so two envs used one after the other can share one.
+    Its simulator set and seed stay as they are; ``seed`` and ``simulator_set`` apply to a new one.
     """
     env = parse(EnvConfig, env_cfg, "env")
     if task_representation and env.three_d:
         raise ValueError(f"the task representation orders the scooping tasks' good balls first; {env.name} has no "
                          "such labels: set algo.task_representation=false")
-    base = make_base_env(env, batch_size, seed, **overrides)
-    base.use_simulator_set(simulator_set, seed=0 if seed is None else seed)
+    if base_env is None:
+        base = make_base_env(env, batch_size, seed, **overrides)
+        base.use_simulator_set(simulator_set, seed=0 if seed is None else seed)
+    else:
+        base = _checked_base_env(base_env, env, batch_size, simulator_set, overrides)
     encoder = encoder_path if isinstance(encoder_path, VelocityAutoencoder) else str(encoder_path)
     transforms = [VelocityEncoding(encoder, drop_input=True)]
     if task_representation:
@@ -112,6 +121,21 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
     if residual is not None:
         transforms.append(residual)
     return TransformedEnv(base, Compose(*transforms))
+
+
+def _checked_base_env(base_env, env: EnvConfig, batch_size: int, simulator_set, overrides) -> object:
+    """``base_env`` when it is a benchmark env of ``env``'s name with ``batch_size`` scenes, else a ValueError."""
+    if isinstance(base_env, TransformedEnv):
+        raise ValueError("base_env must be a benchmark env (a training env's .base_env), not a TransformedEnv")
+    want = ENVS.get(env.name)
+    if want is None or type(base_env) is not want:
+        raise ValueError(f"base_env is a {type(base_env).__name__}; the config's env is {env.name}")
+    if tuple(base_env.batch_size) != (batch_size,):
+        raise ValueError(f"base_env has batch size {tuple(base_env.batch_size)}; asked for {batch_size} scenes")
+    if overrides or simulator_set is not None:
+        raise ValueError("base_env is built already: make_env options and simulator_set apply to a new env only; "
+                         f"got {sorted(overrides) + (['simulator_set'] if simulator_set is not None else [])}")
+    return base_env
 
 
 def residual_transform(residual_cfg: Mapping | ResidualConfig | None, base_env) -> ResidualAction | None:
