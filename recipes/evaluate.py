@@ -58,6 +58,7 @@ def main(hydra_cfg: DictConfig) -> None:
                                         label=f"{label} [{setting}]", progress=cfg.progress, protocol=cfg.protocol))
                 if cfg.video:
                     record_episode(env, policy, run_dir / "videos" / f"{label}_{setting}.mp4")
+            env.close()  # its simulators go to the next env of the same configuration: no compile there
         if cfg.scripted:
             env_cfg = as_plain(cfg.env)
             if checkpoints:  # the scripted baseline on the trained runs' env
@@ -71,6 +72,7 @@ def main(hydra_cfg: DictConfig) -> None:
                                     label=f"scripted [{setting}]", progress=cfg.progress, protocol=cfg.protocol))
             if cfg.video:
                 record_episode(env, policy, run_dir / "videos" / f"scripted_{setting}.mp4")
+            env.close()
     # results.md and results.json: each trained controller paired with the scripted one on each setting's simulators
     summary = write_results(run_dir, results)
     print(comparison_table(results))

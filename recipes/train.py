@@ -249,6 +249,7 @@ def train(hydra_cfg: DictConfig) -> dict:
                                                                        base_env=tenv.base_env)
             results.append(run_protocol(ev.num_simulators, ev.trials, f"scripted [{tag}]",
                                         make_scripted_policy(benv), benv))
+        tenv.close(raise_if_closed=False)  # its simulators go to the next env of the same configuration
     # results.md and results.json; the trained controller is paired with the scripted one on the same simulators
     run = TrainingRun(iterations=iteration, frames=frames, train_hours=round(train_hours, 3),
                       selected_iteration=selected, best_check=best[0] if best else None)
@@ -270,6 +271,8 @@ def train(hydra_cfg: DictConfig) -> dict:
     png = plot_curves(logger, CURVES, run_dir / "curves.png", title=f"{cfg.exp_name} / {cfg.variant}")
     summary["curves"] = str(png) if png else None
     logger.finish()
+    for built in (env, eval_env):  # their simulators go to the next env of the same configuration in this process
+        built.close(raise_if_closed=False)
     print(comparison_table(results))
     print(json.dumps(printable(summary)))
     return summary
