@@ -23,6 +23,7 @@ LONGEST_FIRST = (
     "tests/recipes/test_recipes.py",
     "tests/recipes/test_recipes3d.py",
     "tests/sim/test_floating_mpm.py",
+    "tests/training/test_compiled_update.py",  # inductor's compile of one update: about a minute
     "tests/sim/test_physics.py",
     "tests/envs/test_scoop_envs.py",
     "tests/sim/test_sph_physics.py",
