@@ -139,9 +139,12 @@ def test_env_config_builds_the_residual_and_the_baselines_refuse_it(encoder):
     for kwargs, message in (({"base_env": env}, "not a TransformedEnv"),
                             ({"batch_size": 3}, r"batch size \(2,\); asked for 3"),
                             ({"name": "TargetedScoop2D"}, "is a Scoop2D; the config's env is TargetedScoop2D"),
-                            ({"simulator_set": 4}, "apply to a new env only")):
+                            ({"simulator_set": 4}, "apply to a new env only"),
+                            ({"obs_grid": [8, 8]}, "another obs_grid than the config's"),
+                            ({"distribution": {"resolutions": [80]}}, "another distribution than the config's")):
         b = kwargs.pop("batch_size", 2)
-        cfg_ = {**cfg, "residual": None, **({"name": kwargs.pop("name")} if "name" in kwargs else {})}
+        cfg_ = {**cfg, "residual": None, **{k: kwargs.pop(k) for k in ("name", "obs_grid", "distribution")
+                                            if k in kwargs}}
         with pytest.raises(ValueError, match=message):
             make_training_env(cfg_, b, 0, encoder, **{"base_env": env.base_env, **kwargs})
     assert env.transform[-1].base_key is None and "base_action" not in env.observation_spec.keys()

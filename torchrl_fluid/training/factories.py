@@ -102,6 +102,8 @@ def make_training_env(env_cfg: Mapping, batch_size: int, seed: int | None,
     env without ``env.residual`` on the evaluation env's own simulators: Taichi compiles every
     simulator instance anew (seconds on a CPU), so two envs used one after the other can share one.
     Its simulator set and seed stay as they are; ``seed`` and ``simulator_set`` apply to a new one.
+    A base env of another benchmark, batch size, distribution, ``max_steps`` or ``obs_grid`` than the
+    config's is refused (ValueError naming what differs).
     """
     env = parse(EnvConfig, env_cfg, "env")
     if task_representation and env.three_d:
@@ -135,6 +137,14 @@ def _checked_base_env(base_env, env: EnvConfig, batch_size: int, simulator_set, 
     if overrides or simulator_set is not None:
         raise ValueError("base_env is built already: make_env options and simulator_set apply to a new env only; "
                          f"got {sorted(overrides) + (['simulator_set'] if simulator_set is not None else [])}")
+    options = env.benchmark_options()
+    differs = [name for name, same in (
+        ("distribution", base_env.distribution == type(base_env.distribution).from_config(options.get("distribution"))),
+        ("max_steps", "max_steps" not in options or base_env.max_steps == options["max_steps"]),
+        ("obs_grid", "obs_grid" not in options or tuple(base_env.pool.obs_grid) == tuple(options["obs_grid"])),
+    ) if not same]
+    if differs:
+        raise ValueError(f"base_env was built with another {', '.join(differs)} than the config's")
     return base_env
 
 
