@@ -9,13 +9,18 @@ module's compiled simulators are shared by its tests). Files are handed out in c
 and the longest ones are collected first (:data:`LONGEST_FIRST`, by their measured durations on a
 2-core machine): the two workers then finish together instead of one idling while the other runs
 a long file at the end.
+
+Taichi is restarted (:func:`~torchrl_fluid.sim.reset_taichi`) before every test, or only before a
+file's first test when the file shares fixtures broader than a test (:func:`pytest_runtest_setup`):
+each test's simulators then load from Taichi's kernel cache whenever an earlier test (or the other
+worker) built the same ones first, in about a second instead of the 10-15 s of a compile.
 """
 import os
 
 import pytest
 import torch
 
-from torchrl_fluid.sim import init_taichi
+from torchrl_fluid.sim import init_taichi, reset_taichi
 
 
 #: The test files that take longest (tens of seconds to minutes each), longest first.
@@ -53,10 +58,42 @@ LONGEST_FIRST = (
 )
 
 
+def test_file(item) -> str:
+    return item.nodeid.split("::")[0]
+
+
 def pytest_collection_modifyitems(config, items):
     """Collect the longest files first (a stable sort: every other file keeps its place, after them)."""
     rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+    items.sort(key=lambda item: rank.get(test_file(item), len(rank)))
+    _FILES_SHARING_FIXTURES.update(test_file(item) for item in items if _uses_shared_fixtures(item))
+
+
+#: Test files with a fixture broader than one test (its simulators must outlive the test).
+_FILES_SHARING_FIXTURES: set = set()
+#: The file of the test that ran last in this process.
+_LAST_FILE = [None]
+
+
+def _uses_shared_fixtures(item) -> bool:
+    """Whether the test uses a module-, class-, package- or session-scoped fixture of this suite."""
+    defs = getattr(item, "_fixtureinfo", None)
+    if defs is None:
+        return False
+    return any(d.scope != "function" and d.baseid != "" for chain in defs.name2fixturedefs.values() for d in chain)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """A fresh Taichi program before the test: before each test, or before a file's first when it shares fixtures.
+
+    The previous file's fixtures are torn down by then (pytest finalises a module's fixtures after its
+    last test), so nothing alive holds the freed fields; anything left over refuses to run.
+    """
+    file = test_file(item)
+    if file != _LAST_FILE[0] or file not in _FILES_SHARING_FIXTURES:
+        reset_taichi()
+    _LAST_FILE[0] = file
 
 
 def threads_per_process() -> int:

@@ -8,6 +8,7 @@ import torch
 from torchrl_fluid.sim import (
     MPM3DConfig, MPMSimulator3D, SceneParams3D, SimulationDiverged, TABLE10_ACCELERATION_BOUNDS,
 )
+from torchrl_fluid.sim.core.runtime import generation
 
 from .helpers3d import tank_config
 
@@ -177,7 +178,8 @@ def test_bad_config_raises(kw, match):
 
 
 def test_step_before_reset_raises():
-    sim = MPMSimulator3D.__new__(MPMSimulator3D)
+    sim = MPMSimulator3D.__new__(MPMSimulator3D)  # no fields: nothing to compile for a check made before any kernel
+    sim._generation = generation()
     sim._has_reset = False
     with pytest.raises(RuntimeError, match="call reset"):
         sim.step(torch.zeros(1, 2, 4))

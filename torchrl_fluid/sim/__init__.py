@@ -14,7 +14,7 @@ Nothing here imports torchrl or tensordict: the environments in
 from .core.commands import check_command
 from .core.divergence import DIVERGENCE_REASONS, SimulationDiverged
 from .core.observation import DEFAULT_OBSERVATION_GRID, DEFAULT_OBSERVATION_GRID_3D, resample_velocity, resample_velocity_3d
-from .core.runtime import current_runtime, ensure_taichi, init_taichi
+from .core.runtime import current_runtime, ensure_taichi, init_taichi, reset_taichi
 from .mpm2d.config import MPM2DConfig
 from .mpm2d.simulator import MPMSimulator2D
 from .mpm3d.config import (
@@ -47,4 +47,5 @@ __all__ = [
     "TABLE10_POSITION_BOUNDS", "TABLE10_VELOCITY_BOUNDS", "TABLE10_ACCELERATION_BOUNDS",
     "SimulatorPool2D", "SimulatorPool3D", "RESOLUTION_RANGE", "SPOON_SHAPE_KEYS", "check_density_draw",
     "resample_velocity", "DEFAULT_OBSERVATION_GRID", "resample_velocity_3d", "DEFAULT_OBSERVATION_GRID_3D", "check_command", "DIVERGENCE_REASONS", "ensure_taichi",
+    "reset_taichi",
 ]

@@ -8,7 +8,7 @@ import taichi as ti
 import torch
 
 from .divergence import SimulationDiverged
-from .runtime import ensure_taichi
+from .runtime import check_generation, ensure_taichi, generation
 
 # Loop iterations per scene in a kernel loop that gives each scene one thread. Taichi's CPU
 # backend hands loop iterations to threads in blocks of up to 512 (loop_config(block_dim=...)
@@ -63,6 +63,8 @@ class BatchedScenes:
       written, the parameters in force per scene updated row-wise;
     * :meth:`step`: checks, the command written, the control steps, the
       divergence check;
+    * a simulator is usable only until :func:`~torchrl_fluid.sim.core.runtime.reset_taichi`
+      frees its fields: its reset, step, state and pause raise after it;
     * pausing: paused scenes keep their state and cost nothing in ``step``;
       ``reset`` resumes them. A :class:`~torchrl_fluid.sim.pool.SimulatorPool2D`
       uses it to keep each env scene live in exactly one simulator;
@@ -106,6 +108,7 @@ class BatchedScenes:
             cfg = config_cls(**{**asdict(cfg), **overrides})
         self.cfg = cfg.validate()
         self.runtime = ensure_taichi(cfg.arch)
+        self._generation = generation()  # the runtime generation whose fields this simulator's live in
         self._params = None
         self._has_reset = False
 
@@ -131,6 +134,7 @@ class BatchedScenes:
 
         The scenes not named keep their whole state untouched.
         """
+        check_generation(self._generation)
         ids = self._reset_ids(env_ids)
         if len(ids) == 0:
             return
@@ -187,6 +191,7 @@ class BatchedScenes:
             SimulationDiverged: a scene went non-finite or ran away, when
                 ``on_divergence="raise"``.
         """
+        check_generation(self._generation)
         if not self._has_reset:
             raise RuntimeError("call reset() before step()")
         if not isinstance(n_steps, int) or isinstance(n_steps, bool) or n_steps < 1:
@@ -221,6 +226,7 @@ class BatchedScenes:
             The simulator's ``state_type``; the float entries of a diverged
             scene are zero.
         """
+        check_generation(self._generation)
         if not self._has_reset:
             raise RuntimeError("call reset() before state()")
         N = self.N
@@ -249,6 +255,7 @@ class BatchedScenes:
 
     def pause(self, env_ids) -> None:
         """Stop stepping the named scenes (``None``: all) until their next reset."""
+        check_generation(self._generation)
         if not self._has_reset:
             raise RuntimeError("call reset() before pause()")
         ids = self._scene_ids(env_ids)

@@ -27,6 +27,8 @@ from typing import Any, Callable, ClassVar, Sequence
 
 import torch
 
+from .runtime import generation
+
 #: Compiled simulators handed back by released pools, by :meth:`SimulatorPoolBase._reuse_key`.
 _IDLE: dict[tuple, list] = {}
 #: The pools not yet released, by the keys of their simulators (a dropped one may await collection).
@@ -34,10 +36,19 @@ _LIVE: dict[tuple, weakref.WeakSet] = {}
 
 
 def _hand_back(keys: list, sims: list) -> None:
-    """Put a finished pool's simulators where the next pool of their configuration finds them."""
+    """Put a finished pool's simulators where the next pool of their configuration finds them.
+
+    Simulators whose fields a :func:`~torchrl_fluid.sim.core.runtime.reset_taichi` freed are dropped.
+    """
     for key, sim in zip(keys, sims):
-        _IDLE.setdefault(key, []).append(sim)
+        if _usable(sim):
+            _IDLE.setdefault(key, []).append(sim)
     sims.clear()
+
+
+def _usable(sim) -> bool:
+    """Whether ``sim`` was built in the running Taichi generation (its fields still exist)."""
+    return getattr(sim, "_generation", generation()) == generation()
 
 
 class SimulatorPoolBase:
@@ -93,6 +104,8 @@ class SimulatorPoolBase:
         if not _IDLE.get(key) and any(not pool.released for pool in _LIVE.get(key, ())):
             gc.collect()  # a dropped env in a reference cycle hands its simulators back only when collected
         idle = _IDLE.get(key)
+        if idle:
+            idle[:] = [sim for sim in idle if _usable(sim)]
         if idle:
             sim = idle.pop()
             self._reset_to_defaults(sim)

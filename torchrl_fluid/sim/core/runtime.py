@@ -31,6 +31,12 @@ class TaichiRuntime:
 
 
 _RUNTIME: TaichiRuntime | None = None
+#: The ``ti.init`` arguments the runtime was started with (what :func:`reset_taichi` starts it with again).
+_INIT_KWARGS: dict | None = None
+#: How many times :func:`reset_taichi` restarted the runtime; a simulator is usable only in the generation it was built in.
+_GENERATION = 0
+#: Whether anything asked for the runtime (:func:`ensure_taichi`) since it was (re)started.
+_IN_USE = False
 
 
 def _resolve_arch(arch: str):
@@ -65,7 +71,7 @@ def init_taichi(
         with other arguments it raises, because Taichi cannot restart under
         live fields without invalidating every simulator already built.
     """
-    global _RUNTIME
+    global _RUNTIME, _INIT_KWARGS
     if num_threads is None and os.environ.get("TI_CPU_MAX_NUM_THREADS"):
         num_threads = int(os.environ["TI_CPU_MAX_NUM_THREADS"])
     wanted = TaichiRuntime(arch=arch, num_threads=num_threads, seed=seed, fast_math=fast_math)
@@ -91,6 +97,7 @@ def init_taichi(
             raise ValueError(f"num_threads must be >= 1, got {num_threads}")
         kwargs["cpu_max_num_threads"] = num_threads
     ti.init(**kwargs)
+    _INIT_KWARGS = kwargs
     actual = ti.lang.impl.current_cfg().arch
     resolved = "cpu" if actual in (ti.x64, ti.arm64) else str(actual).split(".")[-1]
     _RUNTIME = TaichiRuntime(arch=resolved if arch == "gpu" else arch, num_threads=num_threads, seed=seed, fast_math=fast_math)
@@ -103,7 +110,9 @@ def current_runtime() -> TaichiRuntime | None:
 
 
 def ensure_taichi(arch: str | None = None) -> TaichiRuntime:
-    """Start the runtime with ``arch`` (default cpu) unless one is running."""
+    """Start the runtime with ``arch`` (default cpu) unless one is running (what every simulator calls when built)."""
+    global _IN_USE
+    _IN_USE = True
     if _RUNTIME is None:
         return init_taichi(arch=arch or "cpu")
     if arch is not None and arch != _RUNTIME.arch and not (arch == "gpu" and not _RUNTIME.is_cpu):
@@ -112,3 +121,47 @@ def ensure_taichi(arch: str | None = None) -> TaichiRuntime:
             "one process holds one Taichi runtime."
         )
     return _RUNTIME
+
+
+def generation() -> int:
+    """How many times :func:`reset_taichi` restarted the runtime (0 before the first restart)."""
+    return _GENERATION
+
+
+def reset_taichi() -> bool:
+    """Free every Taichi field and compiled kernel and start the runtime again with the same settings.
+
+    Taichi compiles each simulator instance's kernels anew, and its on-disk
+    kernel cache serves them only to a program that allocates the same fields in
+    the same order from a fresh start (the cache key holds the fields' ids). A
+    process that builds simulators of many configurations one after another (a
+    test suite, a sweep over resolutions) can call this between jobs: each job's
+    simulators then load from the cache once any earlier job built them first,
+    in about a second instead of compiling (10-15 s each on a 2-core CPU).
+
+    Every simulator built before the call is unusable after it: its
+    ``reset``/``step``/``state``/``pause`` raise a RuntimeError (its fields are
+    gone), and the env pools' idle simulators are dropped, not reused. Build
+    new ones.
+
+    Returns:
+        Whether the runtime was restarted: ``False`` (nothing done) when it was
+        never started or nothing built a simulator since its last start.
+    """
+    global _GENERATION, _IN_USE
+    if _RUNTIME is None or not _IN_USE:
+        return False
+    ti.reset()
+    ti.init(**_INIT_KWARGS)
+    _GENERATION += 1
+    _IN_USE = False
+    return True
+
+
+def check_generation(built_in: int, what: str = "this simulator") -> None:
+    """Raise when an object built in runtime generation ``built_in`` is used after :func:`reset_taichi`."""
+    if built_in != _GENERATION:
+        raise RuntimeError(
+            f"{what} was built before torchrl_fluid.sim.reset_taichi() restarted Taichi, which freed its "
+            "fields; build a new one"
+        )
