@@ -258,35 +258,34 @@ class MPMBase:
                     hi[d] = ti.min(hi[d], gb[2 * d + 1])
                 A = ti.Matrix.identity(ti.f32, self.DIM) * mb
                 rhs = mb * V
+                Vn = V
                 any_contact = 0
-                for node in ti.grouped(ti.ndrange(*[(lo[d], hi[d] + 1) for d in ti.static(range(self.DIM))])):
-                    m = self._coupling_mass(b, node, owned)
-                    if m > 0:
-                        rel = node * self.dx - c
-                        dist = rel.norm()
-                        if dist < reach:
-                            self.grid_flag[b, node] = 1
-                        if dist < r + band and dist > 1e-9:
-                            nrm = rel / dist
-                            vg = self.grid_v[b, node]
-                            if (vg - V).dot(nrm) < 0.0:
-                                P = self._exchange(nrm, dist < r)
-                                A += m * P
-                                rhs += m * (P @ vg)
-                                any_contact = 1
+                # pass 0 gathers the system over the band's nodes, pass 1 (after a contact) applies its solution;
+                # one loop for both, so the node test is compiled once
+                for solve in range(2):
+                    if solve == 1 and any_contact == 1:
+                        Vn = A.inverse() @ rhs
+                    if solve == 0 or any_contact == 1:
+                        for node in ti.grouped(ti.ndrange(*[(lo[d], hi[d] + 1) for d in ti.static(range(self.DIM))])):
+                            m = self._coupling_mass(b, node, owned)
+                            if m > 0:
+                                rel = node * self.dx - c
+                                dist = rel.norm()
+                                if solve == 0 and dist < reach:
+                                    self.grid_flag[b, node] = 1
+                                if dist < r + band and dist > 1e-9:
+                                    nrm = rel / dist
+                                    vg = self.grid_v[b, node]
+                                    if (vg - V).dot(nrm) < 0.0:
+                                        P = self._exchange(nrm, dist < r)
+                                        if solve == 0:
+                                            A += m * P
+                                            rhs += m * (P @ vg)
+                                            any_contact = 1
+                                        else:
+                                            vg += P @ (Vn - vg)
+                                            self.grid_v[b, node] = self._wall_bc(node, vg)
                 if any_contact == 1:
-                    Vn = A.inverse() @ rhs
-                    for node in ti.grouped(ti.ndrange(*[(lo[d], hi[d] + 1) for d in ti.static(range(self.DIM))])):
-                        m = self._coupling_mass(b, node, owned)
-                        if m > 0:
-                            rel = node * self.dx - c
-                            dist = rel.norm()
-                            if dist < r + band and dist > 1e-9:
-                                nrm = rel / dist
-                                vg = self.grid_v[b, node]
-                                if (vg - V).dot(nrm) < 0.0:
-                                    vg += self._exchange(nrm, dist < r) @ (Vn - vg)
-                                    self.grid_v[b, node] = self._wall_bc(node, vg)
                     self.bimpulse[b, k] = self.bimpulse[b, k] + mb * (Vn - V)
                     V = Vn
                 self.bv[b, k] = V

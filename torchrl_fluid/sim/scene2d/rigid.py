@@ -88,6 +88,12 @@ class RigidBodies2D(RigidBalls):
     def _update_spoon_aabb(self, b):
         pose = self.s_pose[b]
         lo, hi = self._spoon_extent(b, pose[2])
+        self._set_spoon_aabb(b, pose, lo, hi)
+
+    @ti.func
+    def _set_spoon_aabb(self, b, pose, lo, hi):
+        """The spoon's box for the cheap inside test: its extent ``lo, hi`` at ``pose``, widened by the
+        half thickness and 2.5 cells."""
         margin = 0.5 * self.s_shape[b][4] + 2.5 * self.dx
         self.s_aabb[b] = ti.Vector([pose[0] + lo[0] - margin, pose[0] + hi[0] + margin,
                                     pose[1] + lo[1] - margin, pose[1] + hi[1] + margin])
@@ -109,7 +115,7 @@ class RigidBodies2D(RigidBalls):
                 vel[d] = ti.min(vel[d], 0.0)
         self.s_pose[b] = pose
         self.s_vel[b] = vel
-        self._update_spoon_aabb(b)
+        self._set_spoon_aabb(b, pose, lo, hi)  # the angle is bounded_motion's: lo, hi still hold
 
     @ti.func
     def _push_out_of_bodies(self, b, x, v):
@@ -144,25 +150,36 @@ class RigidBodies2D(RigidBalls):
 
     @ti.func
     def _surface_contacts(self, b, k, dt):
-        """Ball k against the tank's four faces (contact kind 0) and the kinematic spoon (kind 2)."""
-        c = self.bx[b, k]
+        """Ball k against the tank's four faces (contact kind 0), then the kinematic spoon (kind 2).
+
+        One surface per pass of a loop, so the contact law is compiled once, not
+        once per surface (the kernel's compile time grows faster than its size).
+        Each pass reads the ball where the pass before left it.
+        """
         r = self.br[b, k]
-        zero = ti.Vector([0.0, 0.0])
-        if c[0] - r < self.wall_lo:
-            self._static_contact(b, k, ti.Vector([1.0, 0.0]), self.wall_lo - (c[0] - r), zero, 0)
-        if c[0] + r > self.wall_hi:
-            self._static_contact(b, k, ti.Vector([-1.0, 0.0]), c[0] + r - self.wall_hi, zero, 0)
-        c = self.bx[b, k]
-        if c[1] - r < self.wall_lo:
-            self._static_contact(b, k, ti.Vector([0.0, 1.0]), self.wall_lo - (c[1] - r), zero, 0)
-        if c[1] + r > self.wall_hi:
-            self._static_contact(b, k, ti.Vector([0.0, -1.0]), c[1] + r - self.wall_hi, zero, 0)
-        c = self.bx[b, k]
-        if self._in_spoon_aabb(b, c):
-            phi, nrm = self._spoon_sdf(b, c)
-            if phi < r:
-                vs = self._spoon_point_velocity(b, c - phi * nrm)
-                self._static_contact(b, k, nrm, r - phi, vs, 2)
+        for surface in range(5):
+            c = self.bx[b, k]
+            nrm = ti.Vector([0.0, 0.0])
+            vs = ti.Vector([0.0, 0.0])
+            pen = 0.0
+            kind = 0
+            if surface < 4:  # faces: low x, high x, low y, high y
+                d = surface // 2
+                if surface % 2 == 0:
+                    nrm[d] = 1.0
+                    pen = self.wall_lo - (c[d] - r)
+                else:
+                    nrm[d] = -1.0
+                    pen = c[d] + r - self.wall_hi
+            elif self._in_spoon_aabb(b, c):
+                phi, spoon_nrm = self._spoon_sdf(b, c)
+                nrm = spoon_nrm
+                pen = r - phi
+                kind = 2
+                if pen > 0.0:
+                    vs = self._spoon_point_velocity(b, c - phi * spoon_nrm)
+            if pen > 0.0:
+                self._static_contact(b, k, nrm, pen, vs, kind)
 
     @ti.func
     def _turn_ball(self, b, k, dt):
