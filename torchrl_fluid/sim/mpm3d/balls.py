@@ -99,39 +99,60 @@ class Balls3D(RigidBalls):
 
     @ti.func
     def _surface_contacts(self, b, k, dt):
-        """Ball k against the box, the cuboid, the strainer and the keys (recording new key hits)."""
+        """Ball k against the box, the cuboid, the strainer (surfaces 0..12), then the keys (recording new key hits).
+
+        Surfaces and keys share one loop, so the contact law is inlined (and compiled) once.
+        """
         r = self.br[b, k]
         still = ti.Vector([0.0, 0.0, 0.0])
-        for f in range(13):
-            pen, nrm, kind = self._surface(b, k, f)
-            if pen > 0.0:
+        touching = -1
+        for f in range(13 + self.K):
+            pen, nrm, kind = 0.0, ti.Vector([0.0, 1.0, 0.0]), 0
+            contact = False
+            if f < 13:
+                pen, nrm, kind = self._surface(b, k, f)
+                contact = pen > 0.0
+            else:
+                if ti.static(self.K > 0):
+                    pen, nrm, contact, touching = self._key_contact(b, k, f - 13, dt, touching)
+                    kind = 4
+            if contact:
                 self._static_contact(b, k, nrm, pen, still, kind)
         if ti.static(self.K > 0):
-            touching = -1
-            for kk in range(self.K):
-                bx = self.key_box[kk]
-                c = self.bx[b, k]
-                lo = ti.Vector([bx[0], bx[1], bx[2]])
-                hi = ti.Vector([bx[3], bx[4], bx[5]])
-                q = ti.min(ti.max(c, lo), hi)
-                d = c - q
-                dist = d.norm()
-                # in contact, or still within a quarter cell of the key it touched: one hit per contact
-                if dist < r or (self.bkey[b, k] == kk and dist < r + 0.25 * self.dx):
-                    touching = kk
-                if dist < r:
-                    nrm = ti.Vector([0.0, -1.0, 0.0])
-                    pen = c[1] - lo[1] + r
-                    if dist > 1e-9:
-                        nrm = d / dist
-                        pen = r - dist
-                    if self.bkey[b, k] != kk:  # a new hit (not a resting contact)
-                        if self.key_hits[b, kk, k] == 0:
-                            self.key_time[b, kk, k] = ti.cast(self.time[b], ti.f32) + dt
-                        self.key_hits[b, kk, k] += 1
-                        self.bkey[b, k] = kk
-                    self._static_contact(b, k, nrm, pen, still, 4)
             self.bkey[b, k] = touching
+
+    @ti.func
+    def _key_contact(self, b, k, kk, dt, touching):
+        """Ball k against key kk: (penetration, normal, in contact, the key touched so far); a new hit is counted.
+
+        A ball in contact, or still within a quarter cell of the key it touched, keeps touching it: one hit per
+        contact, not one per substep of a resting contact.
+        """
+        bx = self.key_box[kk]
+        c = self.bx[b, k]
+        r = self.br[b, k]
+        lo = ti.Vector([bx[0], bx[1], bx[2]])
+        hi = ti.Vector([bx[3], bx[4], bx[5]])
+        q = ti.min(ti.max(c, lo), hi)
+        d = c - q
+        dist = d.norm()
+        touched = touching
+        if dist < r or (self.bkey[b, k] == kk and dist < r + 0.25 * self.dx):
+            touched = kk
+        nrm = ti.Vector([0.0, -1.0, 0.0])
+        pen = 0.0
+        contact = dist < r
+        if contact:
+            pen = c[1] - lo[1] + r
+            if dist > 1e-9:
+                nrm = d / dist
+                pen = r - dist
+            if self.bkey[b, k] != kk:  # a new hit (not a resting contact)
+                if self.key_hits[b, kk, k] == 0:
+                    self.key_time[b, kk, k] = ti.cast(self.time[b], ti.f32) + dt
+                self.key_hits[b, kk, k] += 1
+                self.bkey[b, k] = kk
+        return pen, nrm, contact, touched
 
     @ti.func
     def _friction(self, vrel, vn, nrm, jn, kt):
