@@ -2,9 +2,9 @@
 
 ``run_recipe`` runs the recipe file as ``__main__`` in the test process with the command line in
 ``sys.argv``, its output captured: hydra composes, checks and runs it exactly as
-``python recipes/<name>.py ...`` does, but without a new interpreter's imports: Taichi restarts
-before it, so it starts on a fresh program as a new interpreter would, and its simulators load
-from Taichi's disk cache wherever an earlier run built the same ones. ``run_recipe_subprocess`` runs it in a fresh interpreter, for what only a fresh process
+``python recipes/<name>.py ...`` does, but without a new interpreter's imports and with the
+simulators this process already compiled (the pool hands a released simulator to the next env of
+its shape). ``run_recipe_subprocess`` runs it in a fresh interpreter, for what only a fresh process
 shows (nothing started before the config is checked).
 """
 from __future__ import annotations
@@ -21,8 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-
-from torchrl_fluid.sim import reset_taichi
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -51,13 +49,7 @@ def _command(name: str, run_dir: Path, overrides, config_name: str | None) -> li
 
 
 def run_recipe(name: str, run_dir: Path, *overrides: str, config_name: str | None = None) -> Run:
-    """Run recipes/<name>.py (with ``--config-name``) in this process; return what it left.
-
-    Taichi restarts first, so the run starts on a fresh program as a new interpreter's would: its
-    simulators load from Taichi's cache wherever an earlier run built the same ones in the same order.
-    Nothing else may hold a simulator across the call (the recipes close their envs when done).
-    """
-    reset_taichi()
+    """Run recipes/<name>.py (with ``--config-name``) in this process; return what it left."""
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     out, err = io.StringIO(), io.StringIO()
     argv, env = sys.argv, {k: os.environ.get(k) for k in ("WANDB_SILENT", "WANDB_MODE")}

@@ -33,7 +33,8 @@ class TaichiRuntime:
 _RUNTIME: TaichiRuntime | None = None
 #: The ``ti.init`` arguments the runtime was started with (what :func:`reset_taichi` starts it with again).
 _INIT_KWARGS: dict | None = None
-#: How many times :func:`reset_taichi` restarted the runtime; a simulator is usable only in the generation it was built in.
+#: How many times :func:`reset_taichi` restarted the runtime; a simulator is usable only in the generation it
+#: was built in.
 _GENERATION = 0
 #: Whether anything asked for the runtime (:func:`ensure_taichi`) since it was (re)started.
 _IN_USE = False
