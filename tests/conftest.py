@@ -58,15 +58,16 @@ LONGEST_FIRST = (
 )
 
 
-def test_file(item) -> str:
+def _file_of(item) -> str:
+    """The test file (its path from the repository root) of a collected test."""
     return item.nodeid.split("::")[0]
 
 
 def pytest_collection_modifyitems(config, items):
     """Collect the longest files first (a stable sort: every other file keeps its place, after them)."""
     rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(test_file(item), len(rank)))
-    _FILES_SHARING_FIXTURES.update(test_file(item) for item in items if _uses_shared_fixtures(item))
+    items.sort(key=lambda item: rank.get(_file_of(item), len(rank)))
+    _FILES_SHARING_FIXTURES.update(_file_of(item) for item in items if _uses_shared_fixtures(item))
 
 
 #: Test files with a fixture broader than one test (its simulators must outlive the test).
@@ -90,7 +91,7 @@ def pytest_runtest_setup(item):
     The previous file's fixtures are torn down by then (pytest finalises a module's fixtures after its
     last test), so nothing alive holds the freed fields; anything left over refuses to run.
     """
-    file = test_file(item)
+    file = _file_of(item)
     if file != _LAST_FILE[0] or file not in _FILES_SHARING_FIXTURES:
         reset_taichi()
     _LAST_FILE[0] = file
