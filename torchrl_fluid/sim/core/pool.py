@@ -48,7 +48,7 @@ def _hand_back(keys: list, sims: list) -> None:
 
 def _usable(sim) -> bool:
     """Whether ``sim`` was built in the running Taichi generation (its fields still exist)."""
-    return getattr(sim, "_generation", generation()) == generation()
+    return sim._generation == generation()
 
 
 class SimulatorPoolBase:
@@ -103,9 +103,7 @@ class SimulatorPoolBase:
         key = self._reuse_key(variant)
         if not _IDLE.get(key) and any(not pool.released for pool in _LIVE.get(key, ())):
             gc.collect()  # a dropped env in a reference cycle hands its simulators back only when collected
-        idle = _IDLE.get(key)
-        if idle:
-            idle[:] = [sim for sim in idle if _usable(sim)]
+        idle = _IDLE[key] = [sim for sim in _IDLE.get(key, ()) if _usable(sim)]
         if idle:
             sim = idle.pop()
             self._reset_to_defaults(sim)

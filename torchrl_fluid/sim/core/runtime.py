@@ -70,7 +70,8 @@ def init_taichi(
     Returns:
         The runtime in force. Calling again with the same arguments is a no-op;
         with other arguments it raises, because Taichi cannot restart under
-        live fields without invalidating every simulator already built.
+        live fields without invalidating every simulator already built
+        (:func:`reset_taichi` restarts it with the same arguments, on purpose).
     """
     global _RUNTIME, _INIT_KWARGS
     if num_threads is None and os.environ.get("TI_CPU_MAX_NUM_THREADS"):
@@ -159,10 +160,10 @@ def reset_taichi() -> bool:
     return True
 
 
-def check_generation(built_in: int, what: str = "this simulator") -> None:
-    """Raise when an object built in runtime generation ``built_in`` is used after :func:`reset_taichi`."""
+def check_generation(built_in: int) -> None:
+    """Raise when a simulator built in runtime generation ``built_in`` is used after :func:`reset_taichi`."""
     if built_in != _GENERATION:
         raise RuntimeError(
-            f"{what} was built before torchrl_fluid.sim.reset_taichi() restarted Taichi, which freed its "
+            "this simulator was built before torchrl_fluid.sim.reset_taichi() restarted Taichi, which freed its "
             "fields; build a new one"
         )
